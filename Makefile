@@ -1,0 +1,23 @@
+# The two commands that matter: `make sim` runs the main job, `make test` the whole suite.
+# Both work on a fresh clone: they create .venv and install what is missing first.
+VENV   := .venv
+PY     := $(VENV)/bin/python
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: sim test lint bootstrap clean
+
+bootstrap:
+	@scripts/bootstrap.sh
+
+sim: bootstrap
+	$(PY) -m edgeloc sim $(ARGS)
+
+test: bootstrap lint
+	$(PY) -m pytest $(ARGS)
+
+lint: bootstrap
+	$(VENV)/bin/ruff check edgeloc tests
+	$(VENV)/bin/ruff format --check edgeloc tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis build *.egg-info

@@ -1,0 +1,3 @@
+from edgeloc.runtime.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,166 @@
+"""Self-contained landmark payloads: the paper's 17-digit pose code.
+
+Format (the paper's ``XXXX-YYYY-ZZZZ-AAAAA``, with its decoding formulas corrected)::
+
+    x = XXXX / 10 - 500  m       (likewise y, z: -500.0 ... 499.9 m in 0.1 m steps)
+    AAAAA = roll_i * 1600 + pitch_i * 40 + yaw_i,  each index 0..39, angle = index * 9 deg
+
+so ``yaw_i = A mod 40``, ``pitch_i = (A div 40) mod 40``, ``roll_i = A div 1600`` and
+``A <= 63999``. Stored in a version-1 (21x21) QR code at error-correction level H.
+
+The landmark frame: origin at the centre of the code, ``+x`` along the arrow printed on the
+sheet (from the centre towards the midpoint of the code's top-right and bottom-right
+corners, "top" as set by the finder patterns), ``+z`` out of the *back* of the sheet (into
+the ceiling), ``+y`` completing a right-handed frame: with the arrow pointing right on the
+page, ``+y`` points down the page. A ceiling landmark therefore has roll = pitch = 0 and its
+yaw is the map heading of the arrow. In module units, module (row r, column c) of the 21x21
+grid has its centre at ``x = (c - 10) * m``, ``y = (r - 10) * m`` for module size ``m``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from edgeloc.core.geometry import se3_from_xyz_rpy
+from edgeloc.errors import LandmarkError
+
+POSITION_STEP_M = 0.1
+ANGLE_STEP_DEG = 9.0
+ANGLE_STEPS = 40
+POSITION_OFFSET_M = 500.0
+POSITION_MIN_M = -500.0
+POSITION_MAX_M = 499.9
+MAX_ANGLE_CODE = ANGLE_STEPS**3 - 1  # 63999
+PAYLOAD_DIGITS = 17
+QR_MODULES = 21  # version 1
+
+_DASHED = re.compile(r"\A([0-9]{4})-([0-9]{4})-([0-9]{4})-([0-9]{5})\Z")
+_PLAIN = re.compile(r"\A[0-9]{17}\Z")
+
+
+@dataclass(frozen=True)
+class LandmarkPose:
+    """A decoded landmark: its pose in the map (metres, radians) and the raw payload."""
+
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+    text: str = field(default="", compare=False)
+
+    def matrix(self) -> np.ndarray:
+        """``T_map_landmark`` as a 4x4 homogeneous transform."""
+        return se3_from_xyz_rpy((self.x, self.y, self.z), (self.roll, self.pitch, self.yaw))
+
+    @property
+    def digits(self) -> str:
+        """The canonical 17-digit payload (dashes removed)."""
+        return self.text.replace("-", "")
+
+
+def _position_code(name: str, value: float) -> int:
+    if not math.isfinite(value):
+        raise LandmarkError(f"landmark {name} must be finite, got {value!r}")
+    steps = round((value + POSITION_OFFSET_M) / POSITION_STEP_M)
+    if not 0 <= steps <= 9999:
+        raise LandmarkError(
+            f"landmark {name} = {value} m is outside {POSITION_MIN_M} ... {POSITION_MAX_M} m"
+        )
+    return steps
+
+
+def _angle_index(name: str, radians: float) -> int:
+    if not math.isfinite(radians):
+        raise LandmarkError(f"landmark {name} must be finite, got {radians!r}")
+    degrees = math.degrees(radians) % 360.0
+    return round(degrees / ANGLE_STEP_DEG) % ANGLE_STEPS
+
+
+def encode_payload(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> str:
+    """Pose (metres, radians) → the 17-digit payload, rounded to the 0.1 m / 9° grid.
+
+    Angles are wrapped into [0, 360°) first. Raises :class:`LandmarkError` for
+    non-finite input or a position outside -500.0 … 499.9 m.
+    """
+    xs = _position_code("x", x)
+    ys = _position_code("y", y)
+    zs = _position_code("z", z)
+    a = (
+        _angle_index("roll", roll) * ANGLE_STEPS**2
+        + _angle_index("pitch", pitch) * ANGLE_STEPS
+        + _angle_index("yaw", yaw)
+    )
+    return f"{xs:04d}{ys:04d}{zs:04d}{a:05d}"
+
+
+def decode_payload(text: str) -> LandmarkPose:
+    """The 17-digit payload (optionally dashed ``XXXX-YYYY-ZZZZ-AAAAA``) → pose.
+
+    Anything else raises :class:`LandmarkError` saying what is wrong; such a code must
+    never move the robot.
+    """
+    if not isinstance(text, str):
+        raise LandmarkError(f"landmark payload must be text, got {type(text).__name__}")
+    m = _DASHED.match(text)
+    if m:
+        digits = "".join(m.groups())
+    elif _PLAIN.match(text):
+        digits = text
+    else:
+        raise LandmarkError(f"landmark payload {text[:40]!r}: {_what_is_wrong(text)}")
+    a = int(digits[12:])
+    if a > MAX_ANGLE_CODE:
+        raise LandmarkError(
+            f"landmark payload {text!r}: angle code {a} exceeds {MAX_ANGLE_CODE} (40^3 - 1)"
+        )
+    step = math.radians(ANGLE_STEP_DEG)
+    return LandmarkPose(
+        x=round(int(digits[0:4]) * POSITION_STEP_M - POSITION_OFFSET_M, 1),
+        y=round(int(digits[4:8]) * POSITION_STEP_M - POSITION_OFFSET_M, 1),
+        z=round(int(digits[8:12]) * POSITION_STEP_M - POSITION_OFFSET_M, 1),
+        roll=(a // ANGLE_STEPS**2) * step,
+        pitch=((a // ANGLE_STEPS) % ANGLE_STEPS) * step,
+        yaw=(a % ANGLE_STEPS) * step,
+        text=text,
+    )
+
+
+def _what_is_wrong(text: str) -> str:
+    if text == "":
+        return "empty"
+    if text != text.strip():
+        return "leading or trailing whitespace"
+    if any(ch.isspace() for ch in text):
+        return "contains whitespace"
+    if not text.isascii():
+        return "contains non-ASCII characters (only the digits 0-9 are allowed)"
+    if "-" in text:
+        return "dashes must split it as XXXX-YYYY-ZZZZ-AAAAA"
+    bad = sorted({ch for ch in text if not ch.isdigit()})
+    if bad:
+        return f"contains non-digits {''.join(bad)!r}"
+    return f"has {len(text)} digits, expected {PAYLOAD_DIGITS}"
+
+
+def qr_modules(payload: str) -> np.ndarray:
+    """The 21x21 module matrix (True = dark) of ``payload`` as a version-1, level-H QR.
+
+    Encoded with zxing-cpp. Raises :class:`LandmarkError` if the payload is not a valid
+    landmark payload or does not fit version 1.
+    """
+    decode_payload(payload)  # never print a code the robot would reject
+    import zxingcpp  # lazy: only sheet and simulator need the encoder
+
+    barcode = zxingcpp.create_barcode(payload, zxingcpp.BarcodeFormat.QRCode, ec_level="H")
+    image = np.asarray(zxingcpp.write_barcode_to_image(barcode, scale=1, add_quiet_zones=False))
+    if image.shape != (QR_MODULES, QR_MODULES):
+        raise LandmarkError(
+            f"payload {payload!r} does not fit a version-1 QR code (got {image.shape[0]} modules)"
+        )
+    return image < 128

@@ -1,0 +1,1 @@
+"""The product: configuration, CLI, the fixed-rate loop, supervision and the service."""

@@ -1,0 +1,1 @@
+"""Simulated world, robot and sensors; device emulators that speak the real protocols."""
