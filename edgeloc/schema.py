@@ -21,6 +21,7 @@ modules may declare their parameters here without depending on the runtime.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -137,7 +138,7 @@ def coerce(spec: KeySpec, value: Any) -> Any:
         raise Invalid(spec.name, f"{value!r} is not one of {allowed}")
     for item in value if isinstance(value, tuple) else (value,):
         if isinstance(item, int | float) and not isinstance(item, bool):
-            if item != item:  # NaN
+            if isinstance(item, float) and math.isnan(item):
                 raise Invalid(spec.name, "must be a finite number, not NaN")
             if spec.minimum is not None and item < spec.minimum:
                 raise Invalid(spec.name, f"{item} is below the minimum {spec.minimum}")
