@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Prepare a fresh machine for edgeloc: system packages (when root with apt), .venv, the
 # package with its extras. Idempotent and quiet when everything is already there.
-# Usage: scripts/bootstrap.sh [extras]   (default extras: kinect,test)
+# Usage: scripts/bootstrap.sh [extras]   (default extras: kinect,fleet,test)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-EXTRAS="${1:-kinect,test}"
+EXTRAS="${1:-kinect,fleet,test}"
 PY="${PYTHON:-python3}"
 VENV=.venv
 STAMP="$VENV/.edgeloc-installed"

@@ -1,0 +1,175 @@
+"""The last good pose on flash: atomic, validated, rarely written.
+
+Write path: JSON to a temp file in the same directory, flush, ``fsync``, keep the previous
+file as ``pose.json.prev``, ``os.replace`` the new one in, then ``fsync`` the directory (a
+rename is only durable once its directory is). Nav2 (2026) renames without fsync, so a
+power cut can leave an empty file; this does not.
+
+Rate: at most every ``min_interval_s`` (default 30 s) and only after the robot moved
+``min_move_m`` or turned ``min_turn_rad`` since the last save, plus once on shutdown: at
+most 2,880 writes a day, none while parked.
+
+Read path: ``pose.json`` then ``pose.json.prev``; a file that fails to parse, has the
+wrong schema or non-finite numbers, or was saved on another map (SHA-256 of the map
+file) is ignored with a warning and never trusted.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+FILE_NAME = "pose.json"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class SavedPose:
+    x: float
+    y: float
+    yaw: float
+    covariance: np.ndarray  # 3x3
+    map_sha256: str
+    wall_time: float
+
+    def inflated(self, sigma_xy: float, sigma_yaw: float) -> np.ndarray:
+        """The stored covariance widened for the time the robot may have been pushed."""
+        return self.covariance + np.diag([sigma_xy**2, sigma_xy**2, sigma_yaw**2])
+
+
+class PoseStore:
+    def __init__(
+        self,
+        directory: str | os.PathLike[str],
+        map_sha256: str,
+        *,
+        min_interval_s: float = 30.0,
+        min_move_m: float = 0.25,
+        min_turn_rad: float = 0.2,
+    ) -> None:
+        self.directory = Path(directory)
+        self.path = self.directory / FILE_NAME
+        self.map_sha256 = map_sha256
+        self.min_interval_s = min_interval_s
+        self.min_move_m = min_move_m
+        self.min_turn_rad = min_turn_rad
+        self.writes = 0
+        self.write_errors = 0
+        self._last_time: float | None = None
+        self._last_pose: tuple[float, float, float] | None = None
+
+    # ------------------------------------------------------------------ writing
+
+    def due(self, pose: tuple[float, float, float], now: float) -> bool:
+        """Whether ``maybe_save`` would write now."""
+        if self._last_time is None or self._last_pose is None:
+            return True
+        if now - self._last_time < self.min_interval_s:
+            return False
+        dx = pose[0] - self._last_pose[0]
+        dy = pose[1] - self._last_pose[1]
+        dyaw = (pose[2] - self._last_pose[2] + math.pi) % (2 * math.pi) - math.pi
+        return math.hypot(dx, dy) >= self.min_move_m or abs(dyaw) >= self.min_turn_rad
+
+    def maybe_save(self, pose: tuple[float, float, float], cov: np.ndarray, now: float) -> bool:
+        return self.save(pose, cov, now) if self.due(pose, now) else False
+
+    def save(self, pose: tuple[float, float, float], cov: np.ndarray, now: float) -> bool:
+        """Write atomically now. Failures are logged and counted, never raised: a full or
+        read-only state partition must not stop localization."""
+        record = {
+            "version": VERSION,
+            "frame_id": "map",
+            "map_sha256": self.map_sha256,
+            "x": float(pose[0]),
+            "y": float(pose[1]),
+            "yaw": float(pose[2]),
+            "covariance": [float(v) for v in np.asarray(cov, dtype=float).reshape(9)],
+            "wall_time": time.time(),
+        }
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_name(f".{FILE_NAME}.{os.getpid()}.tmp")
+            with open(tmp, "w") as fh:
+                json.dump(record, fh)
+                fh.flush()
+                os.fsync(fh.fileno())
+            if self.path.exists():
+                os.replace(self.path, self.path.with_name(FILE_NAME + ".prev"))
+            os.replace(tmp, self.path)
+            dir_fd = os.open(self.directory, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+        except OSError as exc:
+            self.write_errors += 1
+            log.warning("cannot save pose to %s: %s", self.path, exc)
+            return False
+        self.writes += 1
+        self._last_time = now
+        self._last_pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+        return True
+
+    # ------------------------------------------------------------------ reading
+
+    def load(self) -> SavedPose | None:
+        """The newest trustworthy saved pose, or None (with a warning saying why)."""
+        for path in (self.path, self.path.with_name(FILE_NAME + ".prev")):
+            if not path.exists():
+                continue
+            try:
+                saved = parse(path.read_text())
+            except (OSError, ValueError) as exc:
+                log.warning("ignoring saved pose %s: %s", path, exc)
+                continue
+            if saved.map_sha256 != self.map_sha256:
+                log.warning("ignoring saved pose %s: it was saved on another map", path)
+                continue
+            return saved
+        return None
+
+
+def parse(text: str) -> SavedPose:
+    """Validate a pose file's content; raises ValueError saying what is wrong."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(data, dict) or data.get("version") != VERSION:
+        raise ValueError(f"not a version-{VERSION} pose record")
+    try:
+        x, y, yaw = (float(data[k]) for k in ("x", "y", "yaw"))
+        cov = np.array([float(v) for v in data["covariance"]], dtype=float)
+        sha, wall = str(data["map_sha256"]), float(data["wall_time"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"missing or malformed field ({exc})") from exc
+    if (
+        cov.shape != (9,)
+        or not np.all(np.isfinite(cov))
+        or not all(map(math.isfinite, (x, y, yaw)))
+    ):
+        raise ValueError("non-finite pose or covariance, or covariance not 3x3")
+    cov = cov.reshape(3, 3)
+    if not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(cov) < -1e-12):
+        raise ValueError("covariance is not symmetric positive semi-definite")
+    return SavedPose(x, y, yaw, cov, sha, wall)
+
+
+def files_sha256(*paths: str | os.PathLike[str]) -> str:
+    """Identity of a map: one SHA-256 over its files (the YAML and its image)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in paths:
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()
