@@ -1,0 +1,201 @@
+"""Device supervision: open, poll, notice failure, back off, reopen, never block the loop.
+
+A :class:`Supervised` device wraps a driver factory. The loop calls :meth:`poll` every
+tick; it returns the driver's new messages, or nothing while the device is down. A
+``DeviceError`` from the driver closes it and schedules a reopen with bounded exponential
+back-off. Opening can take seconds (the SICK's baud scan), so by default it runs on a
+short-lived worker thread and the loop only picks up the finished driver; simulated
+devices open inline (``background=False``) so tests stay deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Protocol
+
+from edgeloc.errors import DeviceError
+from edgeloc.runtime.clock import Clock
+
+log = logging.getLogger(__name__)
+
+
+class PollableDevice(Protocol):
+    def poll(self) -> list[Any]: ...
+
+    def close(self) -> None: ...
+
+
+class DeviceState(Enum):
+    DISABLED = "disabled"
+    OPENING = "opening"
+    UP = "up"
+    STALE = "stale"  # open, but nothing received for longer than stale_after_s
+    DOWN = "down"
+
+
+@dataclass
+class DeviceHealth:
+    """What the status line and ``edgeloc smoke`` report about one device."""
+
+    name: str
+    state: DeviceState = DeviceState.OPENING
+    messages: int = 0
+    failures: int = 0
+    reconnects: int = 0
+    last_error: str = ""
+    last_message_time: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "state": self.state.value,
+            "messages": self.messages,
+            "failures": self.failures,
+            "reconnects": self.reconnects,
+            "error": self.last_error,
+        }
+
+
+class Supervised:
+    def __init__(
+        self,
+        name: str,
+        opener: Callable[[], PollableDevice],
+        clock: Clock,
+        *,
+        stale_after_s: float = 1.0,
+        backoff_initial_s: float = 0.5,
+        backoff_max_s: float = 10.0,
+        background: bool = True,
+    ) -> None:
+        self.name = name
+        self.opener = opener
+        self.clock = clock
+        self.stale_after_s = stale_after_s
+        self.backoff_initial_s = backoff_initial_s
+        self.backoff_max_s = backoff_max_s
+        self.background = background
+        self.health = DeviceHealth(name)
+        self.driver: PollableDevice | None = None
+        self._delay = backoff_initial_s
+        self._next_attempt = clock.now()
+        self._opened_at = clock.now()
+        self._worker: threading.Thread | None = None
+        self._handoff: list[PollableDevice | BaseException] = []
+        self._lock = threading.Lock()
+        self._closed = False
+
+    @property
+    def up(self) -> bool:
+        return self.health.state is DeviceState.UP
+
+    def poll(self) -> list[Any]:
+        """New messages from the device, or ``[]``; never raises a DeviceError."""
+        now = self.clock.now()
+        if self.driver is None:
+            self._try_open(now)
+            if self.driver is None:
+                return []
+        try:
+            messages = self.driver.poll()
+        except DeviceError as exc:
+            self._fail(now, exc)
+            return []
+        if messages:
+            self.health.messages += len(messages)
+            self.health.last_message_time = now
+            if self.health.state is not DeviceState.UP:
+                log.info("%s: receiving", self.name)
+            self.health.state = DeviceState.UP
+            self._delay = self.backoff_initial_s
+        else:
+            since = self.health.last_message_time or self._opened_at
+            if now - since > self.stale_after_s and self.health.state is DeviceState.UP:
+                log.warning("%s: nothing received for %.1f s", self.name, now - since)
+                self.health.state = DeviceState.STALE
+        return messages
+
+    def _try_open(self, now: float) -> None:
+        if self._closed:
+            return
+        with self._lock:
+            result = self._handoff.pop() if self._handoff else None
+        if result is not None:
+            self._worker = None
+            self._opened(now, result)
+            return
+        if self._worker is not None or now < self._next_attempt:
+            return
+        self.health.state = DeviceState.OPENING
+        if not self.background:
+            self._opened(now, self._open_once())
+            return
+        self._worker = threading.Thread(
+            target=self._open_in_worker, name=f"edgeloc-open-{self.name}", daemon=True
+        )
+        self._worker.start()
+
+    def _open_once(self) -> PollableDevice | BaseException:
+        try:
+            return self.opener()
+        except DeviceError as exc:
+            return exc
+
+    def _open_in_worker(self) -> None:
+        result = self._open_once()
+        with self._lock:
+            if self._closed and not isinstance(result, BaseException):
+                result.close()  # the loop shut down while we were opening
+                return
+            self._handoff.append(result)
+
+    def _opened(self, now: float, result: PollableDevice | BaseException) -> None:
+        if isinstance(result, BaseException):
+            self._fail(now, result)
+            return
+        if self.health.failures:
+            self.health.reconnects += 1
+        self.driver = result
+        self._opened_at = now
+        self.health.state = DeviceState.UP if self.health.messages else DeviceState.OPENING
+        log.info("%s: open", self.name)
+
+    def _fail(self, now: float, exc: BaseException) -> None:
+        self.health.failures += 1
+        cause = str(exc)
+        if cause != self.health.last_error:  # log changes, not every retry
+            log.warning("%s: %s; retrying in %.1f s", self.name, cause, self._delay)
+        self.health.last_error = cause
+        self.health.state = DeviceState.DOWN
+        if self.driver is not None:
+            try:
+                self.driver.close()
+            except DeviceError as close_exc:
+                log.debug("%s: close after failure: %s", self.name, close_exc)
+            self.driver = None
+        self._next_attempt = now + self._delay
+        self._delay = min(self._delay * 2.0, self.backoff_max_s)
+
+    def close(self) -> None:
+        """Close the driver and stop reopening (idempotent)."""
+        with self._lock:
+            self._closed = True
+            pending = self._handoff.pop() if self._handoff else None
+        if pending is not None and not isinstance(pending, BaseException):
+            pending.close()
+        if self._worker is not None:
+            self._worker.join(timeout=30.0)
+            self._worker = None
+            with self._lock:
+                late = self._handoff.pop() if self._handoff else None
+            if late is not None and not isinstance(late, BaseException):
+                late.close()
+        if self.driver is not None:
+            try:
+                self.driver.close()
+            finally:
+                self.driver = None
+        self.health.state = DeviceState.DISABLED
