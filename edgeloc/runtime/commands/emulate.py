@@ -1,0 +1,104 @@
+"""edgeloc emulate DEVICE: serve a device emulator on a pseudo-terminal until stopped."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import signal
+import sys
+import threading
+from types import ModuleType
+
+HELP = "serve an emulated device (sick, hokuyo, base…) on a /dev/pts tty until Ctrl-C"
+
+EMULATOR_PACKAGE = "edgeloc.sim.emulators"
+DEVICE_MODULES = ("sick_lms200", "hokuyo_urg", "atrv_base")
+
+
+def available_devices() -> dict[str, ModuleType]:
+    """DEVICE name → emulator module, for the emulator modules present in this install."""
+    found: dict[str, ModuleType] = {}
+    for name in DEVICE_MODULES:
+        full = f"{EMULATOR_PACKAGE}.{name}"
+        if importlib.util.find_spec(full) is None:
+            continue
+        module = importlib.import_module(full)
+        found[module.DEVICE] = module
+    return found
+
+
+def _device_names() -> list[str]:
+    # only module names here: importing the emulators is left to run()
+    names = {"sick_lms200": "sick", "hokuyo_urg": "hokuyo", "atrv_base": "base"}
+    return [names[m] for m in DEVICE_MODULES if importlib.util.find_spec(f"{EMULATOR_PACKAGE}.{m}")]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("device", metavar="DEVICE", help=f"one of: {', '.join(_device_names())}")
+    p.add_argument(
+        "--world",
+        default="default",
+        help="world the lasers see; only the built-in box room (8 x 5 m) exists so far",
+    )
+    p.add_argument(
+        "--pose",
+        nargs=3,
+        type=float,
+        metavar=("X", "Y", "YAW"),
+        help="sensor pose in the room: metres, metres, degrees (box room centred at 0,0)",
+    )
+    p.add_argument("--baud", type=int, help="baud rate the device powers up at")
+    p.add_argument(
+        "--faults",
+        default="",
+        metavar="QUERY",
+        help="URL-style options, e.g. 'garble=0.01&drop=0.001&unplug_every=5&replug_after=1"
+        "&silent=1&seed=3' (device options such as boot=SECONDS are accepted too)",
+    )
+    p.add_argument(
+        "--link",
+        metavar="PATH",
+        help="also keep a symlink PATH pointing at the current /dev/pts/N (stable across replug)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from edgeloc.errors import ConfigError
+    from edgeloc.sim.emulators.base import FaultSpec, parse_query
+    from edgeloc.sim.emulators.pty import PtyServer
+
+    devices = available_devices()
+    module = devices.get(args.device)
+    if module is None:
+        raise ConfigError(f"unknown device {args.device!r}; available: {', '.join(devices)}")
+    if args.world != "default":
+        raise ConfigError(f"--world {args.world!r}: only the default box room exists so far")
+    faults, options = FaultSpec.from_options(parse_query(args.faults))
+    if args.pose is not None:
+        options["pose"] = ",".join(repr(v) for v in args.pose)
+    if args.baud is not None:
+        options["baud"] = str(args.baud)
+    emulator = module.make_emulator(options)
+
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        with PtyServer(emulator, args.device, faults=faults, link=args.link) as server:
+            print(server.path, flush=True)
+            if args.link:
+                print(f"{args.link} -> {server.path}", flush=True)
+            print(
+                f"emulating {args.device} at {emulator.baudrate} Bd"
+                f"{' with faults ' + args.faults if faults.any else ''}; Ctrl-C to stop",
+                file=sys.stderr,
+                flush=True,
+            )
+            try:
+                while not stop.wait(0.5):
+                    pass
+            except KeyboardInterrupt:
+                pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 0

@@ -1,0 +1,259 @@
+"""Device emulators as pyserial URL handlers: ``serial.serial_for_url("lms200://front?…")``.
+
+pyserial resolves ``scheme://`` by importing ``<package>.protocol_<scheme>`` from each
+package in ``serial.protocol_handler_packages``; :func:`register_url_handlers` adds
+``edgeloc.sim.emulators.protocols`` there (once). Each protocol module is one line made
+with :func:`emulator_serial_class`.
+
+URL grammar: ``<scheme>://[name][?option=value&…]``. ``name`` tells several emulated
+devices apart; options are the fault keys of :class:`~.base.FaultSpec` plus the device's
+own (see its ``make_emulator``). Unknown options fail the open with the known ones listed.
+
+The emulator runs in-process, advanced on every port call with the real monotonic clock,
+so no thread is involved. Port semantics follow pyserial's POSIX port: ``timeout=0`` reads
+do not block, ``timeout>0`` block up to that long, ``None`` blocks until ``size`` bytes.
+An unplug looks like a real USB unplug: reads raise ``SerialException("device reports
+readiness to read but returned no data …")``, writes raise EIO, and opening fails with
+ENOENT until the device is replugged.
+
+A device lives in a registry keyed by the URL while a port has it open, and also while it
+is unplugged (so a reconnecting driver finds it in the state it left it, e.g. still
+streaming at 38400 Bd). Closing a port of a plugged-in device forgets it: the next open
+powers a fresh one up, as on robots that power the laser with the port.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import time
+import weakref
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+from urllib.parse import urlsplit
+
+import serial
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+from edgeloc.errors import ConfigError
+from edgeloc.sim.emulators.base import DeviceEmulator, EmulatedLine, FaultSpec, parse_query
+
+PROTOCOL_PACKAGE = "edgeloc.sim.emulators.protocols"
+UNPLUGGED_READ = (
+    "device reports readiness to read but returned no data "
+    "(device disconnected or multiple access on port?)"
+)
+
+MakeEmulator = Callable[[Mapping[str, str]], DeviceEmulator]
+
+
+def register_url_handlers() -> None:
+    """Make pyserial know the emulator schemes (``lms200://`` …); safe to call repeatedly."""
+    if PROTOCOL_PACKAGE not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append(PROTOCOL_PACKAGE)
+
+
+@dataclass
+class _Device:
+    line: EmulatedLine
+    port: EmulatorSerial | None = None
+
+
+_devices: dict[str, _Device] = {}
+_ports: weakref.WeakSet[EmulatorSerial] = weakref.WeakSet()
+
+
+def device(url: str) -> EmulatedLine | None:
+    """The emulated line behind ``url`` while it exists (tests reach the emulator here)."""
+    entry = _devices.get(url)
+    return entry.line if entry else None
+
+
+def open_ports() -> list[EmulatorSerial]:
+    """Emulator ports not yet closed (the test suite's leak check uses this)."""
+    return [p for p in _ports if p.is_open]
+
+
+def forget_devices() -> None:
+    """Drop every remembered (e.g. unplugged) device."""
+    _devices.clear()
+
+
+class EmulatorSerial(SerialBase):
+    """A pyserial port whose other end is an in-process device emulator."""
+
+    SCHEME: ClassVar[str] = ""
+    MAKE_EMULATOR: ClassVar[MakeEmulator]
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._rx = bytearray()
+        self._device: _Device | None = None
+        self._clock: Callable[[], float] = time.monotonic
+        super().__init__(*args, **kwargs)
+
+    # -- open/close --------------------------------------------------------------------------
+
+    def open(self) -> None:
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        if self.is_open:
+            raise SerialException("Port is already open.")
+        url = str(self._port)
+        entry = _devices.get(url)
+        if entry is None:
+            entry = _Device(self._build_line(url))
+            _devices[url] = entry
+        now = self._clock()
+        if not entry.line.plugged(now):
+            raise SerialException(
+                errno.ENOENT,
+                f"could not open port {url}: [Errno 2] No such file or directory: {url!r}",
+            )
+        if entry.port is not None and entry.port.is_open and self._exclusive:
+            raise SerialException(
+                errno.EBUSY, f"Could not exclusively lock port {url}: [Errno 11] busy"
+            )
+        self._reconfigure_port()
+        entry.line.host_receives(self._baudrate, now)  # what came while closed is gone
+        entry.port = self
+        self._device = entry
+        self._rx.clear()
+        self.is_open = True
+        _ports.add(self)
+
+    def _build_line(self, url: str) -> EmulatedLine:
+        parts = urlsplit(url)
+        if parts.scheme != self.SCHEME:
+            raise SerialException(f"expected a {self.SCHEME}:// URL, got {url!r}")
+        try:
+            faults, options = FaultSpec.from_options(parse_query(parts.query))
+            emulator = type(self).MAKE_EMULATOR(options)
+        except ConfigError as exc:
+            raise SerialException(f"{url}: {exc}") from exc
+        return EmulatedLine(emulator, faults)
+
+    def close(self) -> None:
+        if self.is_open:
+            self.is_open = False
+            entry, self._device = self._device, None
+            url = str(self._port)
+            if entry is not None:
+                entry.port = None
+                if entry.line.plugged(self._clock()) and _devices.get(url) is entry:
+                    del _devices[url]
+        _ports.discard(self)
+
+    def _reconfigure_port(self, force_update: bool = False) -> None:
+        if not isinstance(self._baudrate, int) or not 0 < self._baudrate < 2**32:
+            raise ValueError(f"invalid baudrate: {self._baudrate!r}")
+
+    # -- the wire ----------------------------------------------------------------------------
+
+    def _line(self) -> EmulatedLine:
+        if not self.is_open or self._device is None:
+            raise PortNotOpenError()
+        return self._device.line
+
+    def _pump(self, doing: str) -> None:
+        line = self._line()
+        now = self._clock()
+        data = line.host_receives(self._baudrate, now)
+        if not line.plugged(now):
+            self._rx.clear()
+            if doing == "read":
+                raise SerialException(UNPLUGGED_READ)
+            raise SerialException(f"{doing} failed: [Errno 5] Input/output error")
+        self._rx += data
+
+    @property
+    def in_waiting(self) -> int:
+        try:
+            self._pump("in_waiting")
+        except SerialException as exc:
+            if isinstance(exc, PortNotOpenError):
+                raise
+            raise OSError(errno.EIO, os.strerror(errno.EIO)) from None
+        return len(self._rx)
+
+    def read(self, size: int = 1) -> bytes:
+        self._line()
+        timeout = self._timeout
+        deadline = None if timeout is None else self._clock() + timeout
+        while True:
+            self._pump("read")
+            if len(self._rx) >= size or timeout == 0:
+                break
+            if deadline is not None:
+                left = deadline - self._clock()
+                if left <= 0:
+                    break
+            else:
+                left = 0.01
+            byte_time = 10.0 / self._baudrate
+            time.sleep(min(left, max(byte_time, 0.0005), 0.005))
+        out = bytes(self._rx[:size])
+        del self._rx[:size]
+        return out
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        line = self._line()
+        data = bytes(data)
+        self._pump("write")
+        now = self._clock()
+        line.host_sends(data, self._baudrate, now + len(data) * 10 / self._baudrate)
+        return len(data)
+
+    def flush(self) -> None:
+        self._line()
+
+    def reset_input_buffer(self) -> None:
+        self._line()
+        self._rx.clear()
+
+    def reset_output_buffer(self) -> None:
+        self._line()
+
+    @property
+    def out_waiting(self) -> int:
+        self._line()
+        return 0
+
+    # modem lines are not wired on these devices
+    def _update_break_state(self) -> None:
+        pass
+
+    def _update_rts_state(self) -> None:
+        pass
+
+    def _update_dtr_state(self) -> None:
+        pass
+
+    @property
+    def cts(self) -> bool:
+        self._line()
+        return True
+
+    @property
+    def dsr(self) -> bool:
+        self._line()
+        return True
+
+    @property
+    def ri(self) -> bool:
+        self._line()
+        return False
+
+    @property
+    def cd(self) -> bool:
+        self._line()
+        return True
+
+
+def emulator_serial_class(scheme: str, make_emulator: MakeEmulator) -> type[EmulatorSerial]:
+    """The pyserial ``Serial`` class a ``protocol_<scheme>`` module exports."""
+    return type(
+        f"{scheme.capitalize()}Serial",
+        (EmulatorSerial,),
+        {"SCHEME": scheme, "MAKE_EMULATOR": staticmethod(make_emulator)},
+    )
