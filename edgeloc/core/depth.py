@@ -63,3 +63,303 @@ class DisparityModel:
         r = float(self.to_raw(np.array([metres]))[0])
         z0, z1 = self.to_metres(np.array([r, r + 1]))
         return float(z1 - z0)
+
+
+# --------------------------------------------------------------------------- camera geometry
+
+
+@dataclass(frozen=True)
+class Pinhole:
+    """Pinhole intrinsics; pixel centres at integer coordinates (OpenCV / ROS convention)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def project(self, points: ArrayLike) -> np.ndarray:
+        """Points ``(N, 3)`` in the camera frame → pixels ``(N, 2)``."""
+        p = np.asarray(points, dtype=np.float64)
+        z = p[..., 2]
+        return np.stack([self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy], -1)
+
+    def rays(self, pixels: ArrayLike) -> np.ndarray:
+        """Pixels ``(N, 2)`` → viewing rays ``(N, 3)`` scaled to z = 1."""
+        uv = np.asarray(pixels, dtype=np.float64)
+        return np.stack(
+            [
+                (uv[..., 0] - self.cx) / self.fx,
+                (uv[..., 1] - self.cy) / self.fy,
+                np.ones(uv.shape[:-1]),
+            ],
+            -1,
+        )
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The Kinect's two cameras: RGB and depth (IR) intrinsics, their offset, raw→metres.
+
+    ``depth_to_rgb`` is the RGB camera's origin in the depth camera frame (rotation taken
+    as identity), so a point maps as ``p_rgb = p_depth - depth_to_rgb``. With
+    ``registered`` the depth image is already in the RGB pixel grid and in metres-or-raw
+    of the RGB camera, and no re-projection is done.
+    """
+
+    rgb: Pinhole = Pinhole(525.0, 525.0, 319.5, 239.5)
+    depth: Pinhole = Pinhole(575.8157, 575.8157, 314.5, 235.5)
+    depth_to_rgb: tuple[float, float, float] = (0.025, 0.0, 0.0)
+    disparity: DisparityModel = DisparityModel()
+    registered: bool = False
+
+    @classmethod
+    def from_settings(cls, camera: object) -> CameraModel:
+        """Build from the ``[camera]`` section (any object with its attribute names)."""
+        return cls(
+            rgb=Pinhole(*camera.rgb_intrinsics),  # type: ignore[attr-defined]
+            depth=Pinhole(*camera.depth_intrinsics),  # type: ignore[attr-defined]
+            depth_to_rgb=tuple(camera.depth_to_rgb),  # type: ignore[attr-defined]
+            disparity=DisparityModel(
+                camera.disparity_model,  # type: ignore[attr-defined]
+                tuple(camera.disparity_coefficients),  # type: ignore[attr-defined]
+            ),
+            registered=bool(camera.registered),  # type: ignore[attr-defined]
+        )
+
+    def depth_metres(self, depth: ArrayLike) -> NDArray[np.float32]:
+        """Raw 11-bit (uint16) or already-metric (float) depth → metres, NaN = no reading."""
+        d = np.asarray(depth)
+        if np.issubdtype(d.dtype, np.floating):
+            return np.where(d > 0, d, np.nan).astype(np.float32, copy=False)
+        return self.disparity.to_metres(d)
+
+
+@dataclass(frozen=True)
+class Box:
+    """Half-open pixel rectangle ``[x0, x1) × [y0, y1)``."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @classmethod
+    def around(cls, pixels: ArrayLike, margin: float, width: int, height: int) -> Box:
+        uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        lo = np.floor(uv.min(axis=0) - margin).astype(int)
+        hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
+        return cls(
+            max(int(lo[0]), 0), max(int(lo[1]), 0), min(int(hi[0]), width), min(int(hi[1]), height)
+        )
+
+    @property
+    def empty(self) -> bool:
+        return self.x1 <= self.x0 or self.y1 <= self.y0
+
+
+def depth_points(
+    depth_m: NDArray[np.float32], camera: CameraModel, rgb_box: Box, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Valid depth readings that land in ``rgb_box`` of the RGB image, as RGB-frame points.
+
+    Returns ``(points (N, 3) in the RGB optical frame, their RGB pixels (N, 2))``. For raw
+    (unregistered) depth, the box is mapped into the depth image at the box's range
+    (parallax ``fx * baseline / z``, a few px), widened by the parallax spread over the
+    ranges found, back-projected, shifted into the RGB frame and re-projected.
+    """
+    h, w = depth_m.shape
+    if camera.registered:
+        sub = depth_m[rgb_box.y0 : rgb_box.y1 : stride, rgb_box.x0 : rgb_box.x1 : stride]
+        vs, us = np.nonzero(np.isfinite(sub))
+        z = sub[vs, us].astype(np.float64)
+        uv = np.stack([us * stride + rgb_box.x0, vs * stride + rgb_box.y0], -1).astype(np.float64)
+        return camera.rgb.rays(uv) * z[:, None], uv
+    t = np.asarray(camera.depth_to_rgb, dtype=np.float64)
+    # Where the RGB box lands in the depth image depends on range: bound it over 0.4-10 m.
+    corners = np.array(
+        [
+            [rgb_box.x0, rgb_box.y0],
+            [rgb_box.x1, rgb_box.y0],
+            [rgb_box.x0, rgb_box.y1],
+            [rgb_box.x1, rgb_box.y1],
+        ],
+        dtype=np.float64,
+    )
+    rays = camera.rgb.rays(corners)
+    near = camera.depth.project(rays * 0.4 + t)
+    far = camera.depth.project(rays * MAX_RANGE_M + t)
+    dbox = Box.around(np.vstack([near, far]), 1.0, w, h)
+    if dbox.empty:
+        return np.zeros((0, 3)), np.zeros((0, 2))
+    sub = depth_m[dbox.y0 : dbox.y1 : stride, dbox.x0 : dbox.x1 : stride]
+    vs, us = np.nonzero(np.isfinite(sub))
+    z = sub[vs, us].astype(np.float64)
+    duv = np.stack([us * stride + dbox.x0, vs * stride + dbox.y0], -1).astype(np.float64)
+    pts = camera.depth.rays(duv) * z[:, None] - t
+    uv = camera.rgb.project(pts)
+    keep = (
+        (uv[:, 0] >= rgb_box.x0 - 0.5)
+        & (uv[:, 0] < rgb_box.x1 - 0.5)
+        & (uv[:, 1] >= rgb_box.y0 - 0.5)
+        & (uv[:, 1] < rgb_box.y1 - 0.5)
+    )
+    return pts[keep], uv[keep]
+
+
+def register_to_rgb(
+    depth_m: NDArray[np.float32], camera: CameraModel, rgb_box: Box | None = None
+) -> NDArray[np.float32]:
+    """Depth (metres, RGB-frame z) resampled onto the RGB pixel grid of ``rgb_box``.
+
+    Each depth reading is re-projected into the RGB image and written to its nearest
+    pixel; where several land on one pixel the nearest surface wins (z-buffer); pixels
+    nothing lands on are NaN (as OpenNI's registered cloud). ``rgb_box`` defaults to
+    the whole 640x480 frame. Already-registered depth is returned cropped.
+    """
+    if rgb_box is None:
+        h, w = depth_m.shape
+        rgb_box = Box(0, 0, w, h)
+    out = np.full((rgb_box.y1 - rgb_box.y0, rgb_box.x1 - rgb_box.x0), np.nan, dtype=np.float32)
+    if camera.registered:
+        out[:] = depth_m[rgb_box.y0 : rgb_box.y1, rgb_box.x0 : rgb_box.x1]
+        return out
+    pts, uv = depth_points(depth_m, camera, rgb_box)
+    if len(pts) == 0:
+        return out
+    iu = np.rint(uv[:, 0]).astype(np.int64) - rgb_box.x0
+    iv = np.rint(uv[:, 1]).astype(np.int64) - rgb_box.y0
+    ok = (iu >= 0) & (iu < out.shape[1]) & (iv >= 0) & (iv < out.shape[0])
+    flat = iv[ok] * out.shape[1] + iu[ok]
+    z = pts[ok, 2].astype(np.float32)
+    # z-buffer: write far-to-near so the nearest reading of each pixel is written last.
+    order = np.argsort(-z, kind="stable")
+    out.ravel()[flat[order]] = z[order]
+    return out
+
+
+# --------------------------------------------------------------------------- corner lookup
+
+
+def _search_offsets(radius: int) -> np.ndarray:
+    """Integer offsets within ``radius`` px, nearest first (ties in a fixed order)."""
+    r = np.arange(-radius, radius + 1)
+    dy, dx = np.meshgrid(r, r, indexing="ij")
+    d2 = dx.ravel() ** 2 + dy.ravel() ** 2
+    keep = d2 <= radius * radius
+    order = np.lexsort((dx.ravel()[keep], dy.ravel()[keep], d2[keep]))
+    return np.stack([dx.ravel()[keep][order], dy.ravel()[keep][order]], -1)
+
+
+def paper_corner_points(
+    registered_m: NDArray[np.float32],
+    box: Box,
+    corners: ArrayLike,
+    camera: CameraModel,
+    search_px: int = 10,
+) -> np.ndarray:
+    """The paper's lookup: each corner's 3-D point from the registered cloud.
+
+    The corner pixel is rounded; if its depth is NaN, the nearest valid pixel within
+    ``search_px`` is used instead (its own 3-D point, as a cloud lookup returns). A
+    corner with no valid pixel in reach gets a NaN point. ``registered_m`` covers
+    ``box`` of the RGB image (see :func:`register_to_rgb`).
+    """
+    uv = np.rint(np.asarray(corners, dtype=np.float64)).astype(np.int64)
+    offs = _search_offsets(search_px)
+    cand = uv[:, None, :] + offs[None, :, :]  # (4, K, 2)
+    cu = cand[..., 0] - box.x0
+    cv = cand[..., 1] - box.y0
+    h, w = registered_m.shape
+    inside = (cu >= 0) & (cu < w) & (cv >= 0) & (cv < h)
+    z = np.full(cu.shape, np.nan)
+    z[inside] = registered_m[cv[inside], cu[inside]]
+    valid = np.isfinite(z)
+    first = np.argmax(valid, axis=1)
+    found = valid[np.arange(len(uv)), first]
+    pick = cand[np.arange(len(uv)), first].astype(np.float64)
+    zp = z[np.arange(len(uv)), first]
+    pts = camera.rgb.rays(pick) * zp[:, None]
+    pts[~found] = np.nan
+    return pts
+
+
+# --------------------------------------------------------------------------- robust plane
+
+
+@dataclass(frozen=True)
+class Plane:
+    """``normal · p = offset`` with a unit normal pointing away from the camera (+z)."""
+
+    normal: np.ndarray
+    offset: float
+    rms: float  # inlier RMS distance, metres
+    inliers: int
+
+    def intersect(self, rays: ArrayLike) -> np.ndarray:
+        """Points where rays ``(N, 3)`` from the camera origin meet the plane."""
+        r = np.asarray(rays, dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = self.offset / (r @ self.normal)
+        return r * lam[..., None]
+
+
+def fit_plane(
+    points: ArrayLike,
+    *,
+    inlier_m: float = 0.01,
+    hypotheses: int = 48,
+    iterations: int = 4,
+    seed: int = 0,
+    min_points: int = 20,
+) -> Plane | None:
+    """Robust plane through ``points (N, 3)``: RANSAC start, then Tukey-weighted refits.
+
+    All hypotheses are scored at once (vectorised); the refits use a biweight with scale
+    ``max(inlier_m, 1.4826 * MAD)`` so a few shadow or edge pixels do not tilt the plane.
+    Returns None with fewer than ``min_points`` points or no consistent plane.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) < max(min_points, 3):
+        return None
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(p), size=(hypotheses, 3))
+    a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    good = norm > 1e-12
+    if not np.any(good):
+        return None
+    n = n[good] / norm[good, None]
+    d = np.einsum("ij,ij->i", n, a[good])
+    dist = np.abs(p @ n.T - d)  # (N, H)
+    score = (dist < inlier_m).sum(axis=0)
+    best = int(np.argmax(score))
+    weights = (dist[:, best] < inlier_m).astype(np.float64)
+    if weights.sum() < min_points:
+        return None
+    normal, offset = n[best], float(d[best])
+    for _ in range(iterations):
+        normal, offset = _weighted_plane(p, weights)
+        r = p @ normal - offset
+        scale = max(inlier_m, 1.4826 * float(np.median(np.abs(r[weights > 0]))))
+        u = r / (4.685 * scale)
+        weights = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+        if weights.sum() < min_points:
+            return None
+    r = p @ normal - offset
+    inl = np.abs(r) < 3.0 * max(inlier_m / 3.0, float(np.sqrt(np.average(r * r, weights=weights))))
+    if normal[2] < 0:  # orient away from the camera
+        normal, offset = -normal, -offset
+    rms = float(np.sqrt(np.mean(r[inl] ** 2))) if np.any(inl) else float("inf")
+    return Plane(normal=normal, offset=offset, rms=rms, inliers=int(inl.sum()))
+
+
+def _weighted_plane(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+    centre = (w[:, None] * p).sum(axis=0) / w.sum()
+    q = (p - centre) * np.sqrt(w)[:, None]
+    _, _, vt = np.linalg.svd(q.T @ q)
+    normal = vt[-1]
+    return normal, float(normal @ centre)

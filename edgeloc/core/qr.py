@@ -1,0 +1,443 @@
+"""QR landmark detection: zxing-cpp decode, sub-pixel corners, ROI tracking.
+
+**Contract**: :func:`detect` ``(image) -> list[Detection]`` for a BGR or grey uint8 image.
+``Detection.corners`` is 4x2 float64 pixel coordinates (pixel centres at integers, the
+OpenCV/ROS camera convention) of the symbol's outer corners, in the code's own order
+TL, TR, BR, BL as set by its finder patterns.
+
+Decoder: zxing-cpp with ``formats=QRCode`` and ``try_invert=False`` (the defaults are
+several times slower at the same rate), ``try_downscale=False`` (measured: same rate on
+640x480 ceiling frames, about 25 % faster; big images such as a 300 dpi sheet are
+shrunk by us before decoding). OpenCV's ``QRCodeDetector`` is used only if zxing-cpp is
+not installed.
+
+Corners: zxing's corners are integers in pixel-edge coordinates, and its fourth (BR)
+corner is extrapolated, since version-1 codes have no pattern there. We refine all four by
+fitting one homography to sub-pixel edge points of the three finder patterns. Every finder edge lies
+on a known line of the 21x21 module grid (x or y = 0, 1, 2, 5, 6, 7 from each finder's
+origin). Each edge point gives one equation that is linear in the inverse homography,
+so a small SVD solves it. The lines converge the way the perspective does, so the
+extrapolated corner is pinned down by the finder edges too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core.landmark import QR_MODULES
+
+SYMBOL_CORNERS = np.array([[0.0, 0.0], [21.0, 0.0], [21.0, 21.0], [0.0, 21.0]])
+MAX_DECODE_SIDE_PX = 1280  # larger images are shrunk before decoding (corners scaled back)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One decoded code: its text and where it is in the image."""
+
+    payload: str
+    corners: NDArray[np.float64]  # (4, 2) TL, TR, BR, BL; pixel centres at integers
+    quality: float  # 0…1: finder-edge contrast × share of edge points that fit
+    corner_sigma_px: float = math.nan  # RMS of the edge fit, px; NaN if not refined
+    refined: bool = False
+    decoder_corners: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 2)))
+
+    @property
+    def centre(self) -> NDArray[np.float64]:
+        """Image of the symbol centre: intersection of the diagonals (projective)."""
+        return _diagonal_intersection(self.corners)
+
+    @property
+    def side_px(self) -> float:
+        """Mean side length in pixels."""
+        c = self.corners
+        return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+
+
+def _diagonal_intersection(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    l1 = np.cross(np.append(c[0], 1.0), np.append(c[2], 1.0))
+    l2 = np.cross(np.append(c[1], 1.0), np.append(c[3], 1.0))
+    p = np.cross(l1, l2)
+    if abs(p[2]) < 1e-12:
+        return c.mean(axis=0)
+    return p[:2] / p[2]
+
+
+# --------------------------------------------------------------------------- decoders
+
+
+def zxing_available() -> bool:
+    try:
+        import zxingcpp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def decode_zxing(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64]]]:
+    """zxing-cpp on a grey image: ``[(text, corners TL TR BR BL in pixel centres)]``."""
+    import zxingcpp
+
+    out = []
+    for b in zxingcpp.read_barcodes(
+        grey,
+        formats=zxingcpp.BarcodeFormat.QRCode,
+        try_invert=False,
+        try_downscale=False,
+    ):
+        p = b.position
+        pts = (p.top_left, p.top_right, p.bottom_right, p.bottom_left)
+        # zxing reports pixel-edge coordinates; shift to pixel centres.
+        corners = np.array([[q.x, q.y] for q in pts], dtype=np.float64) - 0.5
+        out.append((b.text, corners))
+    return out
+
+
+def decode_opencv(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64]]]:
+    """OpenCV's QRCodeDetector (fallback only; slower and shorter range than zxing)."""
+    import cv2
+
+    ok, texts, points, _ = cv2.QRCodeDetector().detectAndDecodeMulti(grey)
+    if not ok or points is None:
+        return []
+    return [
+        (t, np.asarray(p, dtype=np.float64).reshape(4, 2))
+        for t, p in zip(texts, points, strict=True)
+        if t
+    ]
+
+
+def decoder(backend: str = "auto"):
+    """The decode function for ``backend`` ("auto", "zxing", "opencv")."""
+    if backend == "zxing" or (backend == "auto" and zxing_available()):
+        return decode_zxing
+    if backend in ("auto", "opencv"):
+        return decode_opencv
+    raise ValueError(f"unknown QR backend {backend!r}")
+
+
+# --------------------------------------------------------------------------- corner refinement
+
+
+def _finder_edge_model() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Edge points of the three finder patterns in module coordinates (0…21).
+
+    Returns (points (N, 2), normals (N, 2), axis (N,) 0 = line x = c / 1 = line y = c,
+    c (N,), polarity (N,): sign of the intensity step along +normal).
+    """
+    # offset of the edge from the finder origin, its extent, and dark→light (+1) or not
+    edges = ((0, 0, 7, -1), (1, 1, 6, 1), (2, 2, 5, -1), (5, 2, 5, 1), (6, 1, 6, -1), (7, 0, 7, 1))
+    pts, nrm, axis, value, pol = [], [], [], [], []
+    for ox, oy in ((0.0, 0.0), (14.0, 0.0), (0.0, 14.0)):
+        for e, lo, hi, s in edges:
+            along = np.arange(lo + 0.5, hi, 1.0)
+            for a in (0, 1):
+                if a == 0:  # vertical line x = ox + e
+                    p = np.column_stack([np.full_like(along, ox + e), oy + along])
+                    n = (1.0, 0.0)
+                    c = ox + e
+                else:  # horizontal line y = oy + e
+                    p = np.column_stack([ox + along, np.full_like(along, oy + e)])
+                    n = (0.0, 1.0)
+                    c = oy + e
+                pts.append(p)
+                nrm.append(np.tile(n, (len(p), 1)))
+                axis.append(np.full(len(p), a))
+                value.append(np.full(len(p), c))
+                pol.append(np.full(len(p), s))
+    return (
+        np.vstack(pts),
+        np.vstack(nrm),
+        np.concatenate(axis),
+        np.concatenate(value),
+        np.concatenate(pol).astype(np.float64),
+    )
+
+
+_EDGE_POINTS, _EDGE_NORMALS, _EDGE_AXIS, _EDGE_VALUE, _EDGE_POLARITY = _finder_edge_model()
+_PROFILE_HALF = 0.7  # modules either side of the predicted edge
+
+
+def _apply_h(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    q = pts @ h[:, :2].T + h[:, 2]
+    return q[..., :2] / q[..., 2:3]
+
+
+def homography_from_corners(corners: NDArray[np.float64]) -> np.ndarray:
+    """Module coordinates (0…21) → image pixels, from the four corners."""
+    import cv2
+
+    return cv2.getPerspectiveTransform(
+        SYMBOL_CORNERS.astype(np.float32), np.asarray(corners, dtype=np.float32)
+    ).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class Refinement:
+    corners: NDArray[np.float64]
+    sigma_px: float
+    quality: float
+    ok: bool
+
+
+def refine_corners(
+    grey: NDArray[np.uint8], corners: NDArray[np.float64], passes: int = 1
+) -> Refinement:
+    """Sub-pixel corners from the finder-pattern edges (see the module docstring)."""
+    import cv2
+
+    h = homography_from_corners(corners)
+    side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    module_px = side / QR_MODULES
+    k = int(np.clip(math.ceil(2 * _PROFILE_HALF * module_px / 0.3), 15, 41))
+    s = np.linspace(-_PROFILE_HALF, _PROFILE_HALF, k)
+    mid = 0.5 * (s[1:] + s[:-1])
+    # Work on a float crop around the code (converting the whole frame costs more).
+    hgt, wid = grey.shape
+    pad = 2.0 * module_px + 2.0
+    x0 = max(math.floor(corners[:, 0].min() - pad), 0)
+    y0 = max(math.floor(corners[:, 1].min() - pad), 0)
+    x1 = min(math.ceil(corners[:, 0].max() + pad) + 1, wid)
+    y1 = min(math.ceil(corners[:, 1].max() + pad) + 1, hgt)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return Refinement(corners, math.nan, 0.0, False)
+    img = grey[y0:y1, x0:x1].astype(np.float32)
+    quality, sigma, ok = 0.0, math.nan, False
+    for _ in range(passes):
+        samples = _EDGE_POINTS[:, None, :] + s[None, :, None] * _EDGE_NORMALS[:, None, :]
+        uv = _apply_h(h, samples.reshape(-1, 2)).reshape(len(_EDGE_POINTS), k, 2)
+        prof = cv2.remap(
+            img,
+            np.ascontiguousarray(uv[..., 0] - x0, dtype=np.float32),
+            np.ascontiguousarray(uv[..., 1] - y0, dtype=np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).astype(np.float64)
+        grad = np.diff(prof, axis=1) * _EDGE_POLARITY[:, None]
+        contrast = float(np.median(prof.max(axis=1) - prof.min(axis=1)))
+        if contrast < 8.0:
+            return Refinement(corners, math.nan, 0.0, False)
+        grad = np.clip(grad, 0.0, None)
+        mass = grad.sum(axis=1)
+        offset = (grad * mid).sum(axis=1) / np.maximum(mass, 1e-9)
+        good = (mass > 0.4 * contrast) & (np.abs(offset) < _PROFILE_HALF - 0.15)
+        if good.sum() < 40:
+            return Refinement(corners, math.nan, 0.0, False)
+        found_mod = _EDGE_POINTS[good] + offset[good, None] * _EDGE_NORMALS[good]
+        found_px = _apply_h(h, found_mod)
+        fitted = _fit_inverse_homography(found_px, _EDGE_AXIS[good], _EDGE_VALUE[good])
+        if fitted is None:
+            return Refinement(corners, math.nan, 0.0, False)
+        g, resid_mod = fitted
+        h = np.linalg.inv(g)
+        h /= h[2, 2]
+        quality = float(min(1.0, contrast / 128.0) * good.mean())
+        sigma = float(np.sqrt(np.mean(resid_mod**2)) * module_px)
+        ok = True
+    new = _apply_h(h, SYMBOL_CORNERS)
+    if np.max(np.linalg.norm(new - corners, axis=1)) > 1.5 * module_px + 1.0:
+        return Refinement(corners, math.nan, quality, False)
+    return Refinement(new, sigma, quality, ok)
+
+
+def _fit_inverse_homography(
+    px: np.ndarray, axis: np.ndarray, value: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """G (image → modules) with (G p)_axis / (G p)_z = value for each edge point.
+
+    Linear DLT on normalised pixels, then one reweighted pass: geometric scaling (divide
+    each row by its denominator) and Tukey weights on the residuals.
+    """
+    mu = px.mean(axis=0)
+    sc = math.sqrt(2.0) / max(float(np.mean(np.linalg.norm(px - mu, axis=1))), 1e-9)
+    norm = np.array([[sc, 0.0, -sc * mu[0]], [0.0, sc, -sc * mu[1]], [0.0, 0.0, 1.0]])
+    p = np.column_stack([(px - mu) * sc, np.ones(len(px))])
+    rows = np.zeros((len(p), 9))
+    vert = axis == 0
+    rows[vert, 0:3] = p[vert]
+    rows[~vert, 3:6] = p[~vert]
+    rows[:, 6:9] = -value[:, None] * p
+    w = np.ones(len(p))
+    g = None
+    resid = np.zeros(len(p))
+    for _ in range(2):
+        a = rows * np.sqrt(w)[:, None]
+        _, vecs = np.linalg.eigh(a.T @ a)  # smallest eigenvector = least-squares null vector
+        g = vecs[:, 0].reshape(3, 3)
+        den = p @ g[2]
+        if np.any(np.abs(den) < 1e-12):
+            return None
+        num = np.where(vert, p @ g[0], p @ g[1])
+        resid = num / den - value
+        scale = max(1.4826 * float(np.median(np.abs(resid))), 0.02)
+        u = resid / (4.685 * scale)
+        w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0) / np.abs(den)
+        if (w > 0).sum() < 20:
+            return None
+    inl = w > 0
+    return g @ norm, resid[inl]
+
+
+# --------------------------------------------------------------------------- detect
+
+
+def _as_grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 image, got {image.dtype}")
+    if image.ndim == 2:
+        return image
+    import cv2
+
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+    raise ValueError(f"expected a grey or BGR image, got shape {image.shape}")
+
+
+def _decode_any_size(grey: NDArray[np.uint8], decode) -> list[tuple[str, NDArray[np.float64]]]:
+    side = max(grey.shape)
+    if side <= MAX_DECODE_SIDE_PX:
+        return decode(grey)
+    import cv2
+
+    f = math.ceil(side / MAX_DECODE_SIDE_PX)
+    small = cv2.resize(grey, (grey.shape[1] // f, grey.shape[0] // f), interpolation=cv2.INTER_AREA)
+    # small pixel centre j covers big pixels f*j ... f*j + f-1: centre f*j + (f-1)/2
+    return [(t, c * f + (f - 1) / 2.0) for t, c in decode(small)]
+
+
+def make_detection(
+    grey: NDArray[np.uint8], text: str, corners: NDArray[np.float64], refine: bool = True
+) -> Detection:
+    if refine:
+        r = refine_corners(grey, corners)
+        if r.ok:
+            return Detection(text, r.corners, r.quality, r.sigma_px, True, corners)
+        return Detection(text, corners, r.quality, math.nan, False, corners)
+    return Detection(text, corners, 0.0, math.nan, False, corners)
+
+
+def detect(
+    image: NDArray[np.uint8], *, refine: bool = True, backend: str = "auto"
+) -> list[Detection]:
+    """Every QR code in a BGR or grey uint8 image (**contract**).
+
+    Corners are refined to sub-pixel accuracy unless ``refine=False``; a code whose
+    finder edges cannot be fitted keeps the decoder's corners (``refined`` False).
+    """
+    grey = _as_grey(image)
+    found = _decode_any_size(grey, decoder(backend))
+    return _unique([make_detection(grey, t, c, refine) for t, c in found])
+
+
+def _unique(dets: list[Detection]) -> list[Detection]:
+    """Drop repeats of the same code (same payload, centres within half a side)."""
+    out: list[Detection] = []
+    for d in dets:
+        if not any(
+            o.payload == d.payload
+            and np.linalg.norm(o.centre - d.centre) < 0.5 * max(o.side_px, 1.0)
+            for o in out
+        ):
+            out.append(d)
+    return out
+
+
+# --------------------------------------------------------------------------- tracking
+
+
+@dataclass
+class _Track:
+    payload: str
+    corners: NDArray[np.float64]
+    misses: int = 0
+
+
+class Tracker:
+    """Decode near the codes seen last first; the full frame only when needed.
+
+    Each frame, every track's region (its last corners' bounding box widened by
+    ``margin`` code sides plus ``slack_px``) is decoded as a crop. The full frame is
+    decoded as well when a track was lost, when there are no tracks, or every
+    ``full_frame_every`` frames so codes entering the view are picked up. A track is
+    dropped after ``max_misses`` frames without its code.
+    """
+
+    def __init__(
+        self,
+        *,
+        margin: float = 0.5,
+        slack_px: float = 12.0,
+        full_frame_every: int = 5,
+        max_misses: int = 2,
+        refine: bool = True,
+        backend: str = "auto",
+    ) -> None:
+        self.margin = margin
+        self.slack_px = slack_px
+        self.full_frame_every = max(1, full_frame_every)
+        self.max_misses = max_misses
+        self.refine = refine
+        self._decode = decoder(backend)
+        self._tracks: list[_Track] = []
+        self._frames_since_full = 0
+        self.full_frames = 0
+        self.roi_decodes = 0
+
+    def reset(self) -> None:
+        self._tracks.clear()
+        self._frames_since_full = 0
+
+    @property
+    def tracks(self) -> list[tuple[str, NDArray[np.float64]]]:
+        return [(t.payload, t.corners.copy()) for t in self._tracks]
+
+    def update(self, image: NDArray[np.uint8]) -> list[Detection]:
+        grey = _as_grey(image)
+        h, w = grey.shape
+        raw: list[tuple[str, NDArray[np.float64]]] = []
+        lost = False
+        for t in self._tracks:
+            got = self._decode_roi(grey, t.corners, w, h)
+            self.roi_decodes += 1
+            if not any(text == t.payload for text, _ in got):
+                lost = True
+            raw.extend(got)
+        self._frames_since_full += 1
+        if lost or not self._tracks or self._frames_since_full >= self.full_frame_every:
+            raw.extend(_decode_any_size(grey, self._decode))
+            self._frames_since_full = 0
+            self.full_frames += 1
+        dets = _unique([make_detection(grey, t, c, self.refine) for t, c in raw])
+        self._update_tracks(dets)
+        return dets
+
+    def _decode_roi(
+        self, grey: NDArray[np.uint8], corners: NDArray[np.float64], w: int, h: int
+    ) -> list[tuple[str, NDArray[np.float64]]]:
+        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+        pad = self.margin * side + self.slack_px
+        lo = np.floor(corners.min(axis=0) - pad).astype(int)
+        hi = np.ceil(corners.max(axis=0) + pad).astype(int)
+        x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
+        if x1 - x0 < 21 or y1 - y0 < 21:
+            return []
+        crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
+        offset = np.array([x0, y0], dtype=np.float64)
+        return [(t, c + offset) for t, c in self._decode(crop)]
+
+    def _update_tracks(self, dets: list[Detection]) -> None:
+        kept: list[_Track] = []
+        seen = set()
+        for d in dets:
+            kept.append(_Track(d.payload, d.corners.copy()))
+            seen.add(d.payload)
+        for t in self._tracks:
+            if t.payload not in seen and t.misses + 1 <= self.max_misses:
+                kept.append(_Track(t.payload, t.corners, t.misses + 1))
+        self._tracks = kept

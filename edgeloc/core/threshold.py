@@ -1,0 +1,173 @@
+"""The paper's adaptive local threshold (§III-C), vectorised, plus a downscaled variant.
+
+Rule, exactly as published: grey = weighted average of R, G, B (ITU-R BT.601 weights, the
+ones OpenCV uses); a pixel turns white when its intensity (0…1) exceeds the mean of its
+±``window`` px neighbourhood by more than ``offset`` (0.008), else black. The window mean
+comes from a summed-area table (integral image), so the cost is O(pixels) whatever the
+window size. At the image border the window is clipped and the mean taken over the pixels
+that exist.
+
+The comparison is done in integers: ``g/255 > s/(n*255) + 0.008`` is
+``25*g*n > 25*s + 51*n`` because 0.008 * 255 = 51/25, so the result is bit-exact.
+
+What we measured (see ``edgeloc.core.vision_bench`` and the issue note): thresholding
+before zxing-cpp lowers its decode rate, so the default pipeline does not binarise; the
+thresholded image is the input of the paper's mode (``vision.mode = "paper"``) and of the
+optional harsh-light retry.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+PAPER_WINDOW_PX = 5
+PAPER_OFFSET = 0.008
+
+WHITE = np.uint8(255)
+BLACK = np.uint8(0)
+
+# BT.601 luma weights: grey = 0.299 R + 0.587 G + 0.114 B.
+_LUMA_RGB = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+def to_grey(image: NDArray[np.uint8], order: str = "rgb") -> NDArray[np.uint8]:
+    """uint8 grey from an RGB/BGR colour image (``order``), or the image itself if grey."""
+    if image.ndim == 2:
+        return image
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise ValueError(f"expected a grey or 3-channel image, got shape {image.shape}")
+    import cv2
+
+    code = {"rgb": cv2.COLOR_RGB2GRAY, "bgr": cv2.COLOR_BGR2GRAY}[order]
+    return cv2.cvtColor(np.ascontiguousarray(image[..., :3]), code)
+
+
+def _offset_ratio(offset: float) -> tuple[int, int]:
+    """``offset * 255`` as a small exact fraction p/q (0.008 -> 51/25)."""
+    frac = Fraction(offset * 255.0).limit_denominator(1000)
+    return frac.numerator, frac.denominator
+
+
+def _window_counts(length: int, window: int) -> NDArray[np.int32]:
+    idx = np.arange(length)
+    lo = np.maximum(idx - window, 0)
+    hi = np.minimum(idx + window, length - 1)
+    return (hi - lo + 1).astype(np.int32)
+
+
+@lru_cache(maxsize=8)
+def _pixel_counts(h: int, w: int, window: int) -> NDArray[np.int32]:
+    """Pixels inside each clipped window (read-only, cached per image shape)."""
+    counts = _window_counts(h, window)[:, None] * _window_counts(w, window)[None, :]
+    counts.setflags(write=False)
+    return counts
+
+
+def window_sums(grey: NDArray[np.uint8], window: int) -> NDArray[np.int32]:
+    """Sum of each pixel's ±``window`` neighbourhood (clipped) from the integral image.
+
+    The image is zero-padded by ``window`` first, so the four corner look-ups are plain
+    slices of one table (no index arrays) and the padding adds nothing to border sums.
+    """
+    import cv2
+
+    padded = cv2.copyMakeBorder(grey, window, window, window, window, cv2.BORDER_CONSTANT, 0)
+    sat = summed_area_table(padded)
+    k = 2 * window + 1
+    sums = np.subtract(sat[k:, k:], sat[:-k, k:])
+    sums -= sat[k:, :-k]
+    sums += sat[:-k, :-k]
+    return sums
+
+
+def summed_area_table(grey: NDArray[np.uint8]) -> NDArray[np.int32]:
+    """(h+1, w+1) table with ``sat[y, x] = sum(grey[:y, :x])`` (a zero first row/column)."""
+    import cv2
+
+    return cv2.integral(grey, sdepth=cv2.CV_32S)
+
+
+def adaptive_threshold(
+    grey: NDArray[np.uint8], window: int = PAPER_WINDOW_PX, offset: float = PAPER_OFFSET
+) -> NDArray[np.uint8]:
+    """The paper's rule on a grey image: 255 where brighter than the local mean + offset."""
+    if grey.ndim != 2 or grey.dtype != np.uint8:
+        raise ValueError(f"expected a 2-D uint8 grey image, got {grey.dtype} {grey.shape}")
+    if window < 1:
+        raise ValueError(f"window must be >= 1 px, got {window}")
+    h, w = grey.shape
+    sums = window_sums(grey, window)
+    counts = _pixel_counts(h, w, window)
+    p, q = _offset_ratio(offset)
+    # q*g*n > q*s + p*n  <=>  n*(q*g - p) > q*s, evaluated in place on int32.
+    lhs = grey.astype(np.int32)
+    lhs *= q
+    lhs -= p
+    lhs *= counts
+    sums *= q
+    return np.greater(lhs, sums).view(np.uint8) * WHITE
+
+
+def threshold_rgb(
+    image: NDArray[np.uint8],
+    window: int = PAPER_WINDOW_PX,
+    offset: float = PAPER_OFFSET,
+    order: str = "rgb",
+) -> NDArray[np.uint8]:
+    """Weighted grey of a colour image, then :func:`adaptive_threshold`."""
+    return adaptive_threshold(to_grey(image, order), window, offset)
+
+
+def downscale(grey: NDArray[np.uint8], factor: int) -> NDArray[np.uint8]:
+    """Block-average decimation by an integer ``factor`` (area interpolation)."""
+    if factor < 1:
+        raise ValueError(f"downscale factor must be >= 1, got {factor}")
+    if factor == 1:
+        return grey
+    import cv2
+
+    h, w = grey.shape
+    return cv2.resize(grey, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+
+
+def adaptive_threshold_downscaled(
+    grey: NDArray[np.uint8],
+    factor: int = 2,
+    window: int = PAPER_WINDOW_PX,
+    offset: float = PAPER_OFFSET,
+) -> NDArray[np.uint8]:
+    """Decimate by ``factor`` first, then threshold the small image (same window in px)."""
+    return adaptive_threshold(downscale(grey, factor), window, offset)
+
+
+def adaptive_threshold_naive(
+    grey: NDArray[np.uint8], window: int = PAPER_WINDOW_PX, offset: float = PAPER_OFFSET
+) -> NDArray[np.uint8]:
+    """Reference O(window² · pixels) version: adds every shifted copy of the image.
+
+    Same output as :func:`adaptive_threshold`; kept as the benchmark baseline and the
+    test oracle.
+    """
+    h, w = grey.shape
+    padded = np.zeros((h + 2 * window, w + 2 * window), dtype=np.int32)
+    ones = np.zeros_like(padded)
+    padded[window : window + h, window : window + w] = grey
+    ones[window : window + h, window : window + w] = 1
+    sums = np.zeros((h, w), dtype=np.int32)
+    counts = np.zeros((h, w), dtype=np.int32)
+    for dy in range(2 * window + 1):
+        for dx in range(2 * window + 1):
+            sums += padded[dy : dy + h, dx : dx + w]
+            counts += ones[dy : dy + h, dx : dx + w]
+    p, q = _offset_ratio(offset)
+    white = q * grey.astype(np.int32) * counts > q * sums + p * counts
+    return np.where(white, WHITE, BLACK)
+
+
+def luma_weights() -> NDArray[np.float32]:
+    """The R, G, B weights of the grey conversion (for documentation and tests)."""
+    return _LUMA_RGB.copy()

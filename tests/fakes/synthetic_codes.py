@@ -1,0 +1,212 @@
+"""Synthetic ceiling frames with QR landmarks pasted in by homography, plus matching depth.
+
+A stand-in for the simulator's camera where a test needs exact control: each code is the
+real ``qr_modules(payload)`` grid with a four-module quiet zone, warped into a background
+RGB frame (by default the real Kinect ``ceiling.npz`` frame) with 4x supersampling, a
+Gaussian lens blur and seeded noise. The depth is the raw 11-bit image the Kinect's IR
+camera would see of the code's plane (through ``DisparityModel.to_raw``), in depth-camera
+pixels, so the vision code has to register it.
+
+Geometry follows ``edgeloc.core.landmark``: module (r, c) centre at ``x = (c - 10) m``,
+``y = (r - 10) m`` in the landmark frame, +z into the ceiling. ``T_camera_landmark`` maps
+landmark points into the RGB optical frame. Corners are the symbol's outer corners
+(TL, TR, BR, BL) in pixel-centre coordinates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edgeloc.core.depth import CameraModel, Pinhole
+from edgeloc.core.geometry import matrix_from_rpy, se3
+from edgeloc.core.landmark import QR_MODULES, encode_payload, qr_modules
+
+KINECT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "kinect"
+QUIET = 4
+TEXTURE_PX_PER_MODULE = 8
+SUPERSAMPLE = 4
+SYMBOL_CORNERS_MODULES = np.array([[-10.5, -10.5], [10.5, -10.5], [10.5, 10.5], [-10.5, 10.5]])
+
+
+def kinect_frame(name: str = "ceiling") -> tuple[np.ndarray, np.ndarray]:
+    """(rgb, raw depth) of one of the real Kinect frames in ``shared/data/kinect``."""
+    with np.load(KINECT_DATA / f"{name}.npz") as d:
+        if "rgb" in d:
+            return d["rgb"].copy(), d["depth"].copy()
+        return d["arr_1"].copy(), d["arr_0"].copy()
+
+
+@dataclass(frozen=True)
+class PlacedCode:
+    payload: str
+    T_camera_landmark: np.ndarray
+    size_m: float = 0.21
+
+
+@dataclass(frozen=True)
+class SyntheticFrame:
+    rgb: np.ndarray  # (480, 640, 3) uint8, R, G, B
+    depth_raw: np.ndarray  # (480, 640) uint16, depth-camera pixels
+    corners: list[np.ndarray] = field(default_factory=list)  # per code, (4, 2) TL TR BR BL
+    codes: list[PlacedCode] = field(default_factory=list)
+
+
+def camera_pose_looking_up(
+    distance: float,
+    yaw: float = 0.0,
+    tilt: float = 0.0,
+    tilt_axis: float = 0.0,
+    offset_xy: tuple[float, float] = (0.0, 0.0),
+) -> np.ndarray:
+    """``T_camera_landmark`` for a code ``distance`` m in front of the camera.
+
+    The code sits at ``offset_xy`` (metres, camera x/y) with its plane tilted by ``tilt``
+    about an in-plane axis at angle ``tilt_axis``, and rotated by ``yaw`` about the
+    optical axis.
+    """
+    axis = np.array([math.cos(tilt_axis), math.sin(tilt_axis), 0.0])
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    r_tilt = np.eye(3) + math.sin(tilt) * k + (1 - math.cos(tilt)) * (k @ k)
+    r = r_tilt @ matrix_from_rpy(0.0, 0.0, yaw)
+    return se3(r, (offset_xy[0], offset_xy[1], distance))
+
+
+def _texture(payload: str) -> np.ndarray:
+    modules = qr_modules(payload)
+    n = QR_MODULES + 2 * QUIET
+    grid = np.zeros((n, n), dtype=bool)
+    grid[QUIET : QUIET + QR_MODULES, QUIET : QUIET + QR_MODULES] = modules
+    return np.kron(np.where(grid, 0.0, 1.0), np.ones((TEXTURE_PX_PER_MODULE,) * 2)).astype(
+        np.float32
+    )
+
+
+def _texture_from_landmark(size_m: float) -> np.ndarray:
+    """Landmark-plane (x, y, 1) in metres → texture pixel coordinates (pixel centres)."""
+    m = size_m / QR_MODULES
+    s = TEXTURE_PX_PER_MODULE
+    off = (10.5 + QUIET) * s - 0.5
+    return np.array([[s / m, 0.0, off], [0.0, s / m, off], [0.0, 0.0, 1.0]])
+
+
+def landmark_to_image(code: PlacedCode, camera: CameraModel) -> np.ndarray:
+    """Homography from landmark-plane metres to RGB pixels."""
+    t = code.T_camera_landmark
+    return camera.rgb.matrix() @ np.column_stack([t[:3, 0], t[:3, 1], t[:3, 3]])
+
+
+def code_corners(code: PlacedCode, camera: CameraModel) -> np.ndarray:
+    h = landmark_to_image(code, camera)
+    m = code.size_m / QR_MODULES
+    p = np.column_stack([SYMBOL_CORNERS_MODULES * m, np.ones(4)]) @ h.T
+    return p[:, :2] / p[:, 2:]
+
+
+def render(
+    codes: list[PlacedCode],
+    camera: CameraModel | None = None,
+    *,
+    background: np.ndarray | None = None,
+    seed: int = 0,
+    blur_sigma: float = 0.7,
+    noise_sigma: float = 2.0,
+    white: float = 200.0,
+    black: float = 35.0,
+    depth_noise_raw: float = 0.0,
+    depth_holes: float = 0.0,
+) -> SyntheticFrame:
+    """Paste ``codes`` into ``background`` (default: the real ceiling frame)."""
+    camera = camera or CameraModel()
+    rng = np.random.default_rng(seed)
+    if background is None:
+        background, _ = kinect_frame("ceiling")
+    img = background.astype(np.float32)
+    h, w = img.shape[:2]
+    corners_all = []
+    for code in codes:
+        corners = code_corners(code, camera)
+        corners_all.append(corners)
+        quiet_corners = corners + (corners - corners.mean(axis=0)) * (2 * QUIET / QR_MODULES)
+        x0, y0 = np.floor(quiet_corners.min(axis=0)).astype(int) - 3
+        x1, y1 = np.ceil(quiet_corners.max(axis=0)).astype(int) + 4
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        # texture px -> super-sampled ROI px: image px u has super-pixel centres S*u + (S-1)/2.
+        s = SUPERSAMPLE
+        to_super = np.array(
+            [[s, 0, (s - 1) / 2 - s * x0], [0, s, (s - 1) / 2 - s * y0], [0, 0, 1.0]]
+        )
+        hom = (
+            to_super
+            @ landmark_to_image(code, camera)
+            @ np.linalg.inv(_texture_from_landmark(code.size_m))
+        )
+        size = ((x1 - x0) * s, (y1 - y0) * s)
+        tex = _texture(code.payload)
+        warped = cv2.warpPerspective(tex, hom, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
+        alpha = cv2.warpPerspective(
+            np.ones_like(tex), hom, size, flags=cv2.INTER_LINEAR, borderValue=0.0
+        )
+        warped = cv2.resize(warped, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        alpha = cv2.resize(alpha, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        paper = black + (white - black) * warped
+        roi = img[y0:y1, x0:x1]
+        roi[:] = roi * (1 - alpha[..., None]) + paper[..., None] * alpha[..., None]
+    if blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    if noise_sigma > 0:
+        img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma)
+    rgb = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    depth = plane_depth(codes[0].T_camera_landmark if codes else None, camera)
+    raw = camera.disparity.to_raw(depth).astype(np.int32)
+    if depth_noise_raw > 0:
+        raw = raw + np.rint(rng.normal(0.0, depth_noise_raw, raw.shape)).astype(np.int32)
+    if depth_holes > 0:
+        raw[rng.random(raw.shape) < depth_holes] = 2047
+    raw = np.clip(raw, 0, 2047).astype(np.uint16)
+    return SyntheticFrame(rgb=rgb, depth_raw=raw, corners=corners_all, codes=list(codes))
+
+
+@lru_cache(maxsize=4)
+def _depth_rays(depth: Pinhole) -> np.ndarray:
+    vs, us = np.mgrid[0:480, 0:640].astype(np.float64)
+    return depth.rays(np.stack([us, vs], -1))
+
+
+def plane_depth(
+    T_camera_landmark: np.ndarray | None, camera: CameraModel, default_m: float = 2.5
+) -> np.ndarray:
+    """Depth-camera z (metres) of the code's plane (the ceiling), per depth pixel."""
+    if T_camera_landmark is None:
+        return np.full((480, 640), default_m, dtype=np.float32)
+    rays = _depth_rays(camera.depth)
+    t = np.asarray(camera.depth_to_rgb)
+    n = T_camera_landmark[:3, 2]
+    c = float(n @ T_camera_landmark[:3, 3])
+    # plane in depth frame: n . (p - t) = c  ->  n . p = c + n . t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (c + n @ t) / (rays @ n)
+    return np.where(z > 0, z, np.nan).astype(np.float32)
+
+
+def payload_at(x: float, y: float, z: float = 2.6, yaw_deg: float = 0.0) -> str:
+    return encode_payload(x, y, z, 0.0, 0.0, math.radians(yaw_deg))
+
+
+def three_code_frame(seed: int = 3) -> SyntheticFrame:
+    """Three codes at 1.8 m, side by side across the image."""
+    codes = [
+        PlacedCode(
+            payload_at(1.0 + i, 2.0, yaw_deg=9 * i),
+            camera_pose_looking_up(1.8, yaw=0.3 * i, offset_xy=(-0.55 + 0.55 * i, 0.05 * (i - 1))),
+        )
+        for i in range(3)
+    ]
+    return render(codes, seed=seed)
