@@ -8,17 +8,32 @@ Format (the paper's ``XXXX-YYYY-ZZZZ-AAAAA``, with its decoding formulas correct
 so ``yaw_i = A mod 40``, ``pitch_i = (A div 40) mod 40``, ``roll_i = A div 1600`` and
 ``A <= 63999``. Stored in a version-1 (21x21) QR code at error-correction level H.
 
+Signed landmarks (an edgeloc extension, format version 2, off unless configured): 34 digits
+in a version-2 (25x25) level-H code, with 1 cm / 0.1 deg resolution and a site-keyed MAC::
+
+    2 XXXXX YYYYY ZZZZZ WWWW PPP RRR MMMMMMMM
+    x = XXXXX / 100 - 500 m (likewise y, z), yaw = WWWW / 10 deg (0.0 ... 359.9),
+    pitch = PPP deg, roll = RRR deg (0 ... 359),
+    MMMMMMMM = first 8 bytes of HMAC-SHA256(site_key, "edgeloc-landmark-v2:" + first 26
+               digits) as a big-endian integer, mod 10^8.
+
+Forging one without the key takes about 10^8 printed tries on the robot; a v1 code never
+carries a MAC, so a site that requires signed codes rejects every v1 code.
+
 The landmark frame: origin at the centre of the code, ``+x`` along the arrow printed on the
 sheet (from the centre towards the midpoint of the code's top-right and bottom-right
 corners, "top" as set by the finder patterns), ``+z`` out of the *back* of the sheet (into
 the ceiling), ``+y`` completing a right-handed frame: with the arrow pointing right on the
 page, ``+y`` points down the page. A ceiling landmark therefore has roll = pitch = 0 and its
-yaw is the map heading of the arrow. In module units, module (row r, column c) of the 21x21
-grid has its centre at ``x = (c - 10) * m``, ``y = (r - 10) * m`` for module size ``m``.
+yaw is the map heading of the arrow. In module units, module (row r, column c) of the n x n
+grid (n = 21 for v1, 25 for v2) has its centre at ``x = (c - (n-1)/2) * m``,
+``y = (r - (n-1)/2) * m`` for module size ``m``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import re
 from dataclasses import dataclass, field
@@ -37,6 +52,9 @@ POSITION_MAX_M = 499.9
 MAX_ANGLE_CODE = ANGLE_STEPS**3 - 1  # 63999
 PAYLOAD_DIGITS = 17
 QR_MODULES = 21  # version 1
+SIGNED_DIGITS = 34
+SIGNED_QR_MODULES = 25  # version 2
+_MAC_CONTEXT = b"edgeloc-landmark-v2:"
 
 _DASHED = re.compile(r"\A([0-9]{4})-([0-9]{4})-([0-9]{4})-([0-9]{5})\Z")
 _PLAIN = re.compile(r"\A[0-9]{17}\Z")
@@ -53,6 +71,7 @@ class LandmarkPose:
     pitch: float
     yaw: float
     text: str = field(default="", compare=False)
+    signed: bool = field(default=False, compare=False)  # a v2 code whose MAC was checked
 
     def matrix(self) -> np.ndarray:
         """``T_map_landmark`` as a 4x4 homogeneous transform."""
@@ -99,14 +118,17 @@ def encode_payload(x: float, y: float, z: float, roll: float, pitch: float, yaw:
     return f"{xs:04d}{ys:04d}{zs:04d}{a:05d}"
 
 
-def decode_payload(text: str) -> LandmarkPose:
+def decode_payload(text: str, site_key: bytes | None = None) -> LandmarkPose:
     """The 17-digit payload (optionally dashed ``XXXX-YYYY-ZZZZ-AAAAA``) → pose.
 
-    Anything else raises :class:`LandmarkError` saying what is wrong; such a code must
-    never move the robot.
+    With ``site_key``, 34-digit signed (v2) payloads are accepted too, after their MAC
+    is verified. Anything else raises :class:`LandmarkError` saying what is wrong; such
+    a code must never move the robot.
     """
     if not isinstance(text, str):
         raise LandmarkError(f"landmark payload must be text, got {type(text).__name__}")
+    if len(text) == SIGNED_DIGITS and text.isascii() and text.isdigit() and text[0] == "2":
+        return _decode_signed(text, site_key)
     m = _DASHED.match(text)
     if m:
         digits = "".join(m.groups())
@@ -131,6 +153,70 @@ def decode_payload(text: str) -> LandmarkPose:
     )
 
 
+def _mac(site_key: bytes, body: str) -> str:
+    if not site_key:
+        raise LandmarkError("signed landmarks need a non-empty site key")
+    digest = hmac.new(site_key, _MAC_CONTEXT + body.encode(), hashlib.sha256).digest()
+    return f"{int.from_bytes(digest[:8], 'big') % 10**8:08d}"
+
+
+def _fine(name: str, value: float, scale: int, digits: int) -> str:
+    if not math.isfinite(value):
+        raise LandmarkError(f"landmark {name} must be finite, got {value!r}")
+    steps = round((value + POSITION_OFFSET_M) * scale)
+    if not 0 <= steps < 10**digits:
+        raise LandmarkError(f"landmark {name} = {value} m is outside -500.00 ... 499.99 m")
+    return f"{steps:0{digits}d}"
+
+
+def _fine_angle(name: str, radians: float, per_degree: int, digits: int) -> str:
+    if not math.isfinite(radians):
+        raise LandmarkError(f"landmark {name} must be finite, got {radians!r}")
+    steps = round((math.degrees(radians) % 360.0) * per_degree) % (360 * per_degree)
+    return f"{steps:0{digits}d}"
+
+
+def encode_signed_payload(
+    x: float, y: float, z: float, roll: float, pitch: float, yaw: float, site_key: bytes
+) -> str:
+    """Pose → a 34-digit signed (v2) payload: 1 cm, 0.1° yaw, 1° roll/pitch, keyed MAC."""
+    body = (
+        "2"
+        + _fine("x", x, 100, 5)
+        + _fine("y", y, 100, 5)
+        + _fine("z", z, 100, 5)
+        + _fine_angle("yaw", yaw, 10, 4)
+        + _fine_angle("pitch", pitch, 1, 3)
+        + _fine_angle("roll", roll, 1, 3)
+    )
+    return body + _mac(site_key, body)
+
+
+def _decode_signed(text: str, site_key: bytes | None) -> LandmarkPose:
+    if site_key is None:
+        raise LandmarkError(
+            f"landmark payload {text!r}: signed (v2) code, but no site key is configured"
+        )
+    body, mac = text[:26], text[26:]
+    if not hmac.compare_digest(mac, _mac(site_key, body)):
+        raise LandmarkError(
+            f"landmark payload {text!r}: MAC does not match (forged, or another site's key)"
+        )
+    yaw_t, pitch_d, roll_d = int(body[16:20]), int(body[20:23]), int(body[23:26])
+    if yaw_t >= 3600 or pitch_d >= 360 or roll_d >= 360:
+        raise LandmarkError(f"landmark payload {text!r}: angle out of range")
+    return LandmarkPose(
+        x=round(int(body[1:6]) / 100 - POSITION_OFFSET_M, 2),
+        y=round(int(body[6:11]) / 100 - POSITION_OFFSET_M, 2),
+        z=round(int(body[11:16]) / 100 - POSITION_OFFSET_M, 2),
+        roll=math.radians(roll_d),
+        pitch=math.radians(pitch_d),
+        yaw=math.radians(yaw_t / 10),
+        text=text,
+        signed=True,
+    )
+
+
 def _what_is_wrong(text: str) -> str:
     if text == "":
         return "empty"
@@ -148,19 +234,25 @@ def _what_is_wrong(text: str) -> str:
     return f"has {len(text)} digits, expected {PAYLOAD_DIGITS}"
 
 
-def qr_modules(payload: str) -> np.ndarray:
-    """The 21x21 module matrix (True = dark) of ``payload`` as a version-1, level-H QR.
+def qr_modules(payload: str, site_key: bytes | None = None) -> np.ndarray:
+    """The module matrix (True = dark) of ``payload`` as a level-H QR code: 21x21
+    (version 1) for the paper's payload, 25x25 (version 2) for a signed one.
 
     Encoded with zxing-cpp. Raises :class:`LandmarkError` if the payload is not a valid
-    landmark payload or does not fit version 1.
+    landmark payload (a signed one is verified with ``site_key`` when given).
     """
-    decode_payload(payload)  # never print a code the robot would reject
+    signed = len(payload) == SIGNED_DIGITS
+    if not signed or site_key is not None:
+        decode_payload(payload, site_key)  # never print a code the robot would reject
+    elif not (payload.isascii() and payload.isdigit() and payload[0] == "2"):
+        raise LandmarkError(f"landmark payload {payload!r} is not a signed (v2) payload")
     import zxingcpp  # lazy: only sheet and simulator need the encoder
 
     barcode = zxingcpp.create_barcode(payload, zxingcpp.BarcodeFormat.QRCode, ec_level="H")
     image = np.asarray(zxingcpp.write_barcode_to_image(barcode, scale=1, add_quiet_zones=False))
-    if image.shape != (QR_MODULES, QR_MODULES):
+    want = SIGNED_QR_MODULES if signed else QR_MODULES
+    if image.shape != (want, want):
         raise LandmarkError(
-            f"payload {payload!r} does not fit a version-1 QR code (got {image.shape[0]} modules)"
+            f"payload {payload!r} does not fit a {want}x{want} QR code (got {image.shape[0]})"
         )
     return image < 128

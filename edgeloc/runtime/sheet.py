@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeloc.core.landmark import QR_MODULES, decode_payload, qr_modules
+from edgeloc.core.landmark import decode_payload, qr_modules
 from edgeloc.errors import EdgelocError
 
 QUIET_MODULES = 4
@@ -59,14 +59,16 @@ class Layout:
     code_box: Rect  # the symbol itself, without quiet zone
 
 
-def layout_sheet(payload: str, size_cm: float = 21.0) -> Layout:
-    """Lay out the sheet for ``payload`` with a symbol ``size_cm`` wide."""
-    pose = decode_payload(payload)
+def layout_sheet(payload: str, size_cm: float = 21.0, site_key: bytes | None = None) -> Layout:
+    """Lay out the sheet for ``payload`` with a symbol ``size_cm`` wide (a signed payload
+    is verified with ``site_key`` first)."""
+    pose = decode_payload(payload, site_key)
     if not math.isfinite(size_cm) or not 2.0 <= size_cm <= 80.0:
         raise EdgelocError(f"sheet size {size_cm} cm is outside 2 ... 80 cm")
-    modules = qr_modules(pose.digits)
-    module = size_cm * 10.0 / QR_MODULES
-    symbol = module * QR_MODULES
+    modules = qr_modules(pose.digits, site_key)
+    n = modules.shape[0]
+    module = size_cm * 10.0 / n
+    symbol = module * n
     quiet = module * QUIET_MODULES
     need_w = symbol + 2 * quiet
     need_h = symbol + 2 * quiet + TEXT_BLOCK_MM + MARGIN_MM
@@ -96,20 +98,23 @@ def layout_sheet(payload: str, size_cm: float = 21.0) -> Layout:
         Rect(sx + SCALE_BAR_MM - 0.5, sy - 4.0, 0.5, 5.0),
     ]
     deg = [math.degrees(a) for a in (pose.roll, pose.pitch, pose.yaw)]
+    d = pose.digits
+    if pose.signed:
+        shown = f"signed payload {d[0]} {d[1:6]} {d[6:11]} {d[11:16]} {d[16:26]} {d[26:]}"
+        where = f"x {pose.x:.2f} m   y {pose.y:.2f} m   z {pose.z:.2f} m   "
+        yaw_text = f"{deg[2]:.1f}"
+    else:
+        shown = f"payload {d[0:4]}-{d[4:8]}-{d[8:12]}-{d[12:]}"
+        where = f"x {pose.x:.1f} m   y {pose.y:.1f} m   z {pose.z:.1f} m   "
+        yaw_text = f"{deg[2]:.0f}"
     texts = (
-        Text(ax0, ay - 8.0, 4.0, f"+x  (landmark heading: yaw = {deg[2]:.0f} deg in the map)"),
-        Text(
-            x0,
-            ay + 14.0,
-            4.5,
-            f"payload {pose.digits[0:4]}-{pose.digits[4:8]}-{pose.digits[8:12]}-{pose.digits[12:]}",
-        ),
+        Text(ax0, ay - 8.0, 4.0, f"+x  (landmark heading: yaw = {yaw_text} deg in the map)"),
+        Text(x0, ay + 14.0, 4.5, shown),
         Text(
             x0,
             ay + 22.0,
             4.0,
-            f"x {pose.x:.1f} m   y {pose.y:.1f} m   z {pose.z:.1f} m   "
-            f"roll {deg[0]:.0f}   pitch {deg[1]:.0f}   yaw {deg[2]:.0f} deg",
+            where + f"roll {deg[0]:.0f}   pitch {deg[1]:.0f}   yaw {yaw_text} deg",
         ),
         Text(sx, sy + 8.0, 3.5, f"scale check: this bar is 10 cm; code is {size_cm:g} cm wide"),
     )
@@ -132,10 +137,16 @@ def _runs(modules: np.ndarray) -> list[tuple[int, int, int]]:
 # --------------------------------------------------------------------------- writers
 
 
-def write_sheet(payload: str, path: str | Path, size_cm: float = 21.0, dpi: int = 300) -> Layout:
+def write_sheet(
+    payload: str,
+    path: str | Path,
+    size_cm: float = 21.0,
+    dpi: int = 300,
+    site_key: bytes | None = None,
+) -> Layout:
     """Write the sheet; the format follows the suffix (.svg, .pdf, .png)."""
     path = Path(path)
-    lay = layout_sheet(payload, size_cm)
+    lay = layout_sheet(payload, size_cm, site_key)
     suffix = path.suffix.lower()
     if suffix == ".svg":
         data = to_svg(lay).encode()

@@ -28,9 +28,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     enc = sub.add_parser("encode", help="pose (metres, degrees) -> 17-digit payload")
     _add_pose(enc)
     enc.add_argument("--dashes", action="store_true", help="print as XXXX-YYYY-ZZZZ-AAAAA")
+    _add_signing(enc)
     dec = sub.add_parser("decode", help="payload -> pose")
     dec.add_argument("payload", metavar="PAYLOAD")
     dec.add_argument("--json", action="store_true", help="print JSON")
+    dec.add_argument("--key-file", help="site key, to verify a signed (v2) payload")
     sheet = sub.add_parser(
         "sheet",
         help="write a print-ready sheet (.svg, .pdf or .png by the suffix of -o)",
@@ -51,28 +53,59 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sheet.add_argument(
         "--format", choices=("svg", "pdf", "png"), default="pdf", help="format with --batch"
     )
+    _add_signing(sheet)
+
+
+def _add_signing(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sign",
+        action="store_true",
+        help="signed v2 code: 1 cm / 0.1 deg resolution plus a MAC with the site key",
+    )
+    p.add_argument("--key-file", help="file holding the site key (with --sign)")
+
+
+def _site_key(args: argparse.Namespace, required: bool) -> bytes | None:
+    from edgeloc.errors import EdgelocError
+    from edgeloc.runtime.keys import read_site_key
+
+    if args.key_file is None:
+        if required:
+            raise EdgelocError("--sign needs --key-file FILE (the site key)")
+        return None
+    return read_site_key(args.key_file)
+
+
+def _encode(args: argparse.Namespace, pose: tuple[float, ...]) -> str:
+    from edgeloc.core.landmark import encode_payload, encode_signed_payload
+
+    if getattr(args, "sign", False):
+        return encode_signed_payload(*pose, site_key=_site_key(args, required=True))
+    return encode_payload(*pose)
 
 
 def run(args: argparse.Namespace) -> int:
-    from edgeloc.core.landmark import decode_payload, encode_payload
+    from edgeloc.core.landmark import decode_payload
 
     if args.action == "encode":
-        pose = _pose_from_args(args)
-        payload = encode_payload(*pose)
-        print(_dashed(payload) if args.dashes else payload)
+        payload = _encode(args, _pose_from_args(args))
+        print(_dashed(payload) if args.dashes and len(payload) == 17 else payload)
         return 0
     if args.action == "decode":
-        lm = decode_payload(args.payload)
+        lm = decode_payload(args.payload, _site_key(args, required=False))
         if args.json:
             import json
 
-            out = {"payload": lm.digits, "x": lm.x, "y": lm.y, "z": lm.z}
+            out = {"payload": lm.digits, "signed": lm.signed, "x": lm.x, "y": lm.y, "z": lm.z}
             out |= {k: math.degrees(getattr(lm, k)) for k in ("roll", "pitch", "yaw")}
             print(json.dumps(out))
         else:
+            nd = 2 if lm.signed else 1
             print(
-                f"x {lm.x:.1f} m  y {lm.y:.1f} m  z {lm.z:.1f} m  roll {math.degrees(lm.roll):.0f}"
-                f"  pitch {math.degrees(lm.pitch):.0f}  yaw {math.degrees(lm.yaw):.0f} deg"
+                f"x {lm.x:.{nd}f} m  y {lm.y:.{nd}f} m  z {lm.z:.{nd}f} m  "
+                f"roll {math.degrees(lm.roll):.0f}  pitch {math.degrees(lm.pitch):.0f}  "
+                f"yaw {math.degrees(lm.yaw):.{nd - 1}f} deg"
+                + ("  (signed, MAC ok)" if lm.signed else "")
             )
         return 0
     return _sheet(args)
@@ -88,16 +121,17 @@ def _dashed(p: str) -> str:
 
 
 def _sheet(args: argparse.Namespace) -> int:
-    from edgeloc.core.landmark import encode_payload
     from edgeloc.errors import EdgelocError
     from edgeloc.runtime.sheet import write_sheet
 
+    key = _site_key(args, required=args.sign)
     if args.batch is None:
         if any(getattr(args, n.upper()) is None for n in POSE_ARGS):
             raise EdgelocError("sheet needs X Y Z ROLL PITCH YAW, or --batch FILE.csv")
-        payload = encode_payload(*_pose_from_args(args))
-        lay = write_sheet(payload, args.output, args.size_cm, args.dpi)
-        print(f"{args.output}: {_dashed(payload)} on {lay.page}, {args.size_cm:g} cm code")
+        payload = _encode(args, _pose_from_args(args))
+        lay = write_sheet(payload, args.output, args.size_cm, args.dpi, key)
+        shown = _dashed(payload) if len(payload) == 17 else payload
+        print(f"{args.output}: {shown} on {lay.page}, {args.size_cm:g} cm code")
         return 0
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,12 +142,10 @@ def _sheet(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise EdgelocError(f"{args.batch}:{lineno}: not a number ({exc})") from exc
         x, y, z, roll, pitch, yaw = values
-        payload = encode_payload(
-            x, y, z, math.radians(roll), math.radians(pitch), math.radians(yaw)
-        )
+        payload = _encode(args, (x, y, z, *map(math.radians, (roll, pitch, yaw))))
         path = out_dir / f"landmark-{lineno:03d}-{payload}.{args.format}"
-        write_sheet(payload, path, size, args.dpi)
-        print(f"{path}: {_dashed(payload)}")
+        write_sheet(payload, path, size, args.dpi, key)
+        print(f"{path}: {payload}")
     return 0
 
 
