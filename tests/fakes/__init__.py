@@ -1,0 +1,1 @@
+"""Test doubles: fake device bindings, PTY harness helpers, synthetic inputs."""
