@@ -1,0 +1,411 @@
+"""Adaptive Monte Carlo localization on a 2-D occupancy map, vectorised over particles.
+
+One :class:`Amcl` object is the filter. Each :meth:`Amcl.update` takes the current
+odometry pose and the latest scans of every laser; when the robot has moved at least
+``update_min_d`` / turned ``update_min_a`` since the last filter update (or an update is
+forced), it
+
+1. moves the particles by the odometry increment (:mod:`edgeloc.core.motion_model`),
+2. weighs them with the likelihood field of all lasers (:mod:`edgeloc.core.sensor_model`),
+3. tracks the short- and long-term average fit (``w_fast``, ``w_slow``: augmented MCL),
+4. every ``resample_interval`` updates resamples with the low-variance sampler, the count
+   chosen by KLD-sampling, replacing a share ``max(0, 1 - w_fast/w_slow)`` with uniform
+   random poses in free space (recovery from a kidnapping or a lost track),
+5. estimates the pose from the heaviest particle cluster (not the mean of all particles,
+   which lies between hypotheses when there are several) with that cluster's covariance.
+
+Between filter updates :meth:`Amcl.pose_at` carries the estimate forward with odometry.
+Randomness comes only from the :class:`numpy.random.Generator` passed in.
+
+The fit measure for augmented MCL is the particles' weighted mean of
+``exp(mean beam log-likelihood)``: a per-beam figure, so it does not depend on how many
+beams survived subsampling and range gating in a given scan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from edgeloc.core import kld, resample
+from edgeloc.core.geometry import angle_diff, se2_between, se2_compose, wrap_angle
+from edgeloc.core.map import OccupancyMap
+from edgeloc.core.motion_model import sample_motion
+from edgeloc.core.sensor_model import LikelihoodField, RangeScan, beam_endpoints
+from edgeloc.schema import Invalid, key, section
+
+Array = NDArray[np.float64]
+
+
+@section("amcl", "Adaptive Monte Carlo localization (names and meanings follow Nav2 nav2_amcl)")
+@dataclass(frozen=True)
+class AmclParams:
+    min_particles: int = key(500, "fewest particles KLD-sampling keeps", minimum=1)
+    max_particles: int = key(2000, "most particles (also the global-localization count)", minimum=1)
+    kld_err: float = key(
+        0.05,
+        "KLD-sampling: bound on the distance to the true posterior (Nav2 pf_err)",
+        minimum=1e-6,
+    )
+    kld_z: float = key(
+        0.99, "KLD-sampling: confidence of that bound (Nav2 pf_z)", minimum=0.5, maximum=0.999999
+    )
+    kld_bin_xy: float = key(0.5, "KLD histogram bin size in x and y", unit="m", minimum=0.01)
+    kld_bin_yaw: float = key(10.0, "KLD histogram bin size in yaw", unit="deg", minimum=0.1)
+    update_min_d: float = key(
+        0.25, "translation that triggers a filter update", unit="m", minimum=0.0
+    )
+    update_min_a: float = key(
+        11.46, "rotation that triggers a filter update (Nav2: 0.2 rad)", unit="deg", minimum=0.0
+    )
+    resample_interval: int = key(1, "filter updates between resamplings", minimum=1)
+    recovery_alpha_slow: float = key(
+        0.001,
+        "augmented MCL: rate of the long-term fit average; 0 disables recovery (Nav2's default "
+        "0 never recovers from a kidnapping)",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    recovery_alpha_fast: float = key(
+        0.1, "augmented MCL: rate of the short-term fit average", minimum=0.0, maximum=1.0
+    )
+    laser_max_beams: int = key(60, "beams used per laser and update (evenly subsampled)", minimum=1)
+    laser_z_hit: float = key(0.5, "likelihood field: weight of the Gaussian hit term", minimum=0.0)
+    laser_z_rand: float = key(0.5, "likelihood field: weight of the uniform term", minimum=0.0)
+    laser_sigma_hit: float = key(
+        0.2, "likelihood field: std of the hit term", unit="m", minimum=1e-3
+    )
+    laser_likelihood_max_dist: float = key(
+        2.0, "distance from obstacles beyond which the field is flat", unit="m", minimum=0.01
+    )
+    laser_max_range: float = key(
+        100.0,
+        "range used for the uniform term z_rand/range; -1 uses each scan's own maximum",
+        unit="m",
+        minimum=-1.0,
+    )
+    alpha1: float = key(0.2, "rotation noise from rotation (odom_alpha1)", minimum=0.0)
+    alpha2: float = key(0.2, "rotation noise from translation (odom_alpha2)", minimum=0.0)
+    alpha3: float = key(0.2, "translation noise from translation (odom_alpha3)", minimum=0.0)
+    alpha4: float = key(0.2, "translation noise from rotation (odom_alpha4)", minimum=0.0)
+    initial_pose_sigma: tuple[float, float, float] = key(
+        (0.5, 0.5, 15.0), "std of the initial particle cloud: x, y, yaw", unit="m, m, deg"
+    )
+    cluster_bin: float = key(
+        0.5,
+        "cell size for grouping particles into clusters for the estimate",
+        unit="m",
+        minimum=0.01,
+    )
+    random_seed: int = key(-1, "seed of the filter's random generator; -1: from the OS", minimum=-1)
+
+    def check(self) -> None:
+        if self.min_particles > self.max_particles:
+            raise Invalid(
+                "min_particles",
+                f"{self.min_particles} exceeds max_particles {self.max_particles}",
+            )
+        if self.laser_z_hit + self.laser_z_rand <= 0:
+            raise Invalid("laser_z_hit", "laser_z_hit + laser_z_rand must be positive")
+        if self.laser_max_range == 0:
+            raise Invalid("laser_max_range", "must be positive or -1")
+        if self.recovery_alpha_slow > 0 and self.recovery_alpha_fast <= self.recovery_alpha_slow:
+            raise Invalid(
+                "recovery_alpha_fast", "must exceed recovery_alpha_slow (the fast average)"
+            )
+
+    @property
+    def alphas(self) -> tuple[float, float, float, float]:
+        return (self.alpha1, self.alpha2, self.alpha3, self.alpha4)
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The filter's answer: pose, 3x3 covariance, and how much weight backs it."""
+
+    pose: Array
+    covariance: Array
+    weight: float
+    particles: int
+    clusters: int
+
+
+# --------------------------------------------------------------------------- clustering
+
+
+def cluster_labels(xy: Array, cell: float) -> tuple[NDArray[np.int32], int]:
+    """Group points into 8-connected clusters of occupied ``cell``-sized grid cells."""
+    import cv2
+
+    ij = np.floor(xy / cell).astype(np.int64)
+    lo = ij.min(axis=0)
+    ij -= lo
+    span = ij.max(axis=0) + 1
+    if span[0] * span[1] > 4_000_000:  # very spread cloud: cluster on a coarser grid
+        return cluster_labels(xy, cell * 4.0)
+    img = np.zeros((int(span[1]) + 2, int(span[0]) + 2), dtype=np.uint8)
+    img[ij[:, 1] + 1, ij[:, 0] + 1] = 1
+    count, labels = cv2.connectedComponents(img, connectivity=8, ltype=cv2.CV_32S)
+    return labels[ij[:, 1] + 1, ij[:, 0] + 1] - 1, count - 1
+
+
+def weighted_covariance(poses: Array, weights: Array, mean: Array) -> Array:
+    """Covariance of ``poses`` about ``mean`` with yaw differences wrapped."""
+    d = poses - mean
+    d[:, 2] = angle_diff(poses[:, 2], mean[2])
+    w = weights / weights.sum()
+    return (d * w[:, None]).T @ d
+
+
+def best_cluster_estimate(poses: Array, weights: Array, cell: float) -> PoseEstimate:
+    """Mean and covariance of the heaviest cluster.
+
+    Clusters are connected groups of occupied ``cell × cell`` cells in x, y. Inside the
+    winner, the heading is the weighted mode (16 sectors) refined by the circular mean of
+    the particles within ±45° of it, so two opposite headings at one place do not average
+    to a sideways one.
+    """
+    ij = np.floor(poses[:, :2] * (1.0 / cell))
+    span = ij.max(axis=0) - ij.min(axis=0)
+    if span[0] <= 1 and span[1] <= 1:
+        # Within 2 x 2 cells every occupied cell touches every other: one cluster.
+        p, w, share, count = poses, weights, 1.0, 1
+    else:
+        labels, count = cluster_labels(poses[:, :2], cell)
+        mass = np.bincount(labels, weights=weights, minlength=count)
+        best = int(np.argmax(mass))
+        members = labels == best
+        p, w, share = poses[members], weights[members], float(mass[best] / mass.sum())
+    sectors = 16
+    width = 2 * math.pi / sectors
+    sector = ((p[:, 2] + math.pi) * (1.0 / width)).astype(np.int64) % sectors
+    mode = (np.argmax(np.bincount(sector, weights=w, minlength=sectors)) + 0.5) * width - math.pi
+    near = np.abs(angle_diff(p[:, 2], mode)) <= math.pi / 4
+    if not near.all():
+        p, w = p[near], w[near]
+    total = w.sum()
+    wn = w / total if total > 0 else np.full(len(w), 1.0 / len(w))
+    yaw = math.atan2(float(wn @ np.sin(p[:, 2])), float(wn @ np.cos(p[:, 2])))
+    mean = np.array([wn @ p[:, 0], wn @ p[:, 1], yaw])
+    cov = weighted_covariance(p, wn, mean)
+    return PoseEstimate(mean, cov, share, int(poses.shape[0]), count)
+
+
+# --------------------------------------------------------------------------- the filter
+
+
+def sample_free_poses(grid: OccupancyMap, n: int, rng: np.random.Generator) -> Array:
+    """``n`` poses uniform over the map's free cells and all headings."""
+    if grid.free_cells.size == 0:
+        raise ValueError("the map has no free cell to place particles in")
+    cells = grid.free_cells[rng.integers(0, grid.free_cells.size, n)]
+    w = grid.shape[1]
+    rc = np.stack([cells // w, cells % w], axis=1).astype(np.float64)
+    rc += rng.random((n, 2)) - 0.5
+    xy = grid.cell_to_world(rc)
+    return np.column_stack([xy, rng.uniform(-math.pi, math.pi, n)])
+
+
+def gaussian_poses(mean: ArrayLike, cov: ArrayLike, n: int, rng: np.random.Generator) -> Array:
+    """``n`` poses from a Gaussian (yaw wrapped)."""
+    m = np.asarray(mean, dtype=np.float64)
+    c = np.asarray(cov, dtype=np.float64)
+    poses = rng.multivariate_normal(m, c, size=n, method="cholesky")
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses
+
+
+@dataclass
+class AmclStats:
+    """Counters for reports and health."""
+
+    updates: int = 0
+    resamples: int = 0
+    random_particles: int = 0
+    resets: int = 0
+
+
+class Amcl:
+    """The particle filter (see the module docstring)."""
+
+    def __init__(self, grid: OccupancyMap, params: AmclParams, rng: np.random.Generator) -> None:
+        self.grid = grid
+        self.params = params
+        self.rng = rng
+        self.model = LikelihoodField(
+            grid,
+            z_hit=params.laser_z_hit,
+            z_rand=params.laser_z_rand,
+            sigma_hit=params.laser_sigma_hit,
+            max_dist=params.laser_likelihood_max_dist,
+            range_max=None if params.laser_max_range < 0 else params.laser_max_range,
+        )
+        self.stats = AmclStats()
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        self.last_fit = math.nan
+        self._min_a = math.radians(params.update_min_a)
+        self._odom_at_update: Array | None = None
+        self._force = True
+        self._since_resample = 0
+        self.particles: Array = np.zeros((0, 3))
+        self.weights: Array = np.zeros(0)
+        self._uniform = True
+        self._estimate: PoseEstimate | None = None
+        self.global_localization()
+
+    # ----------------------------------------------------------------- initialisation
+
+    def _set(self, particles: Array) -> None:
+        self.particles = particles
+        self.weights = np.full(particles.shape[0], 1.0 / particles.shape[0])
+        self._uniform = True
+        self._estimate = None
+        self._force = True
+
+    def reset(self, pose: ArrayLike, covariance: ArrayLike | None = None, n: int = 0) -> None:
+        """Replace the belief by a Gaussian around ``pose`` (default: initial_pose_sigma)."""
+        if covariance is None:
+            sx, sy, syaw = self.params.initial_pose_sigma
+            covariance = np.diag([sx * sx, sy * sy, math.radians(syaw) ** 2])
+        count = n or self.params.max_particles
+        self._set(gaussian_poses(pose, covariance, count, self.rng))
+        self.stats.resets += 1
+
+    def global_localization(self) -> None:
+        """Spread ``max_particles`` uniformly over free space (pose unknown)."""
+        self._set(sample_free_poses(self.grid, self.params.max_particles, self.rng))
+
+    def request_update(self) -> None:
+        """Run the next :meth:`update` even if the robot has not moved."""
+        self._force = True
+
+    # ----------------------------------------------------------------- main step
+
+    def update(self, odom: ArrayLike, scans: list[RangeScan]) -> bool:
+        """Feed the odometry pose and the latest scans; True when the filter ran."""
+        odom = np.asarray(odom, dtype=np.float64)
+        if self._odom_at_update is None:
+            self._odom_at_update = odom
+        delta = se2_between(self._odom_at_update, odom)
+        moved = (
+            math.hypot(delta[0], delta[1]) >= self.params.update_min_d
+            or abs(delta[2]) >= self._min_a
+        )
+        if not (moved or self._force) or not scans:
+            return False
+        self.particles = sample_motion(
+            self.particles, self._odom_at_update, odom, self.params.alphas, self.rng
+        )
+        self._odom_at_update = odom
+        self._force = False
+        self._weigh(scans)
+        self.stats.updates += 1
+        self._since_resample += 1
+        self._estimate = None
+        if self._since_resample >= self.params.resample_interval:
+            estimate = self.estimate  # from the weighted set, before resampling
+            self._resample()
+            self._estimate = estimate
+        return True
+
+    def _weigh(self, scans: list[RangeScan]) -> None:
+        mb = self.params.laser_max_beams
+        prepared = [(s, beam_endpoints(s, mb)) for s in scans]
+        loglik, beams = self.model.log_likelihood(self.particles, prepared)
+        if beams == 0:
+            return
+        fit = np.exp(loglik / beams)
+        w_avg = float(self.weights @ fit)
+        self.last_fit = w_avg
+        a_slow, a_fast = self.params.recovery_alpha_slow, self.params.recovery_alpha_fast
+        if self.w_slow == 0.0:
+            self.w_slow = self.w_fast = w_avg
+        else:
+            self.w_slow += a_slow * (w_avg - self.w_slow)
+            self.w_fast += a_fast * (w_avg - self.w_fast)
+        if self._uniform:
+            self.weights = resample.normalise_log_weights(loglik)
+        else:
+            self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
+        self._uniform = False
+
+    @property
+    def random_fraction(self) -> float:
+        """Share of particles the next resampling replaces with random ones."""
+        if self.params.recovery_alpha_slow <= 0 or self.w_slow <= 0:
+            return 0.0
+        return max(0.0, 1.0 - self.w_fast / self.w_slow)
+
+    def _resample(self) -> None:
+        p = self.params
+        n_max = p.max_particles
+        idx = resample.low_variance(self.weights, n_max, self.rng)
+        candidates = self.particles[idx[self.rng.permutation(n_max)]]
+        n_random = int(self.rng.binomial(n_max, self.random_fraction))
+        if n_random:
+            slots = self.rng.choice(n_max, n_random, replace=False)
+            candidates[slots] = sample_free_poses(self.grid, n_random, self.rng)
+        keys = kld.bin_keys(candidates, p.kld_bin_xy, math.radians(p.kld_bin_yaw))
+        n = kld.kld_count(keys, p.kld_err, p.kld_z, p.min_particles, n_max)
+        kept = candidates[:n]
+        self.stats.random_particles += int(np.count_nonzero(slots < n)) if n_random else 0
+        self.particles = kept
+        self.weights = np.full(n, 1.0 / n)
+        self._uniform = True
+        self._since_resample = 0
+        self.stats.resamples += 1
+
+    # ----------------------------------------------------------------- outputs and hooks
+
+    @property
+    def estimate(self) -> PoseEstimate:
+        """Best-cluster pose estimate of the current particle set."""
+        if self._estimate is None:
+            self._estimate = best_cluster_estimate(
+                self.particles, self.weights, self.params.cluster_bin
+            )
+        return self._estimate
+
+    def pose_at(self, odom: ArrayLike) -> Array:
+        """The estimate carried forward to odometry pose ``odom`` (since the last update)."""
+        est = self.estimate.pose
+        if self._odom_at_update is None:
+            return est.copy()
+        return se2_compose(est, se2_between(self._odom_at_update, odom))
+
+    def fit(self, poses: ArrayLike, scans: list[RangeScan]) -> Array:
+        """Mean beam log-likelihood of arbitrary poses ``(M, 3)`` against ``scans``."""
+        return self.model.mean_beam_log_likelihood(
+            np.atleast_2d(np.asarray(poses, dtype=np.float64)), scans, self.params.laser_max_beams
+        )
+
+    def reweight(self, log_likelihood: ArrayLike) -> None:
+        """Multiply the weights by ``exp(log_likelihood)`` per particle (a measurement)."""
+        self.weights = resample.normalise_log_weights(
+            np.log(self.weights) + np.asarray(log_likelihood, dtype=np.float64)
+        )
+        self._uniform = False
+        self._estimate = None
+
+    def inject(self, poses: ArrayLike) -> None:
+        """Replace the lightest particles by ``poses`` at the mean weight."""
+        new = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        m = min(new.shape[0], self.particles.shape[0])
+        if m == 0:
+            return
+        worst = np.argsort(self.weights)[:m]
+        self.particles = self.particles.copy()
+        self.particles[worst] = new[:m]
+        self.weights = self.weights.copy()
+        self.weights[worst] = 1.0 / self.weights.size
+        self.weights /= self.weights.sum()
+        self._uniform = False
+        self._estimate = None
+
+    def move_to(self, odom: ArrayLike) -> None:
+        """Anchor the odometry reference at ``odom`` (used after a reset at a known time)."""
+        self._odom_at_update = np.asarray(odom, dtype=np.float64)

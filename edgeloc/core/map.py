@@ -1,0 +1,320 @@
+"""Occupancy grid maps in the ROS ``map_server`` format, and their likelihood field.
+
+A map is a YAML file naming an image (PGM/PNG) plus how to read it::
+
+    image: lab.pgm            # relative to the YAML's directory
+    resolution: 0.05          # metres per cell
+    origin: [-10.0, -5.0, 0.0]  # pose of the lower-left pixel in the map frame (x, y, yaw)
+    negate: 0                 # 1: white is occupied
+    occupied_thresh: 0.65     # occupancy probability above which a cell is occupied
+    free_thresh: 0.196        # … below which it is free (in between: unknown)
+    mode: trinary             # trinary | scale (raw is not supported)
+
+Pixel darkness becomes the occupancy probability ``p = (255 - v) / 255`` (``v / 255`` with
+``negate``); image row 0 is the *top* of the map, so the image is flipped on load and
+:attr:`OccupancyMap.occupancy` has row 0 at the bottom (``y`` grows with the row, as in
+``nav_msgs/OccupancyGrid``). Pixels with alpha below 255 are unknown.
+
+This module is pure: it parses text and bytes handed to it (reading the files is the
+runtime's job, :func:`edgeloc.runtime.replay.load_map`). The likelihood field, the distance
+from every cell to the nearest occupied cell, is computed once per map with
+``cv2.distanceTransform``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from edgeloc.errors import MapError
+
+FREE = 0
+OCCUPIED = 100
+UNKNOWN = -1
+
+_REQUIRED = ("image", "resolution", "origin")
+_KNOWN = (*_REQUIRED, "negate", "occupied_thresh", "free_thresh", "mode")
+
+
+@dataclass(frozen=True)
+class MapMetadata:
+    """The YAML half of a map."""
+
+    image: str
+    resolution: float
+    origin: tuple[float, float, float]
+    negate: bool = False
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    mode: str = "trinary"
+
+
+def _scalar(text: str) -> str | float | int | list[str | float | int]:
+    text = text.strip()
+    if text.startswith("[") and text.endswith("]"):
+        inner = text[1:-1].strip()
+        return [_scalar(part) for part in inner.split(",")] if inner else []  # type: ignore[misc]
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_map_yaml(text: str, source: str = "<map yaml>") -> MapMetadata:
+    """Parse a map_server YAML (flat ``key: value`` lines, flow lists) into metadata.
+
+    Raises :class:`MapError` naming ``source``, the key and the reason.
+    """
+    raw: dict[str, object] = {}
+    for number, line in enumerate(text.splitlines(), 1):
+        body = line.split("#", 1)[0].rstrip()
+        if not body.strip():
+            continue
+        name, sep, value = body.partition(":")
+        if not sep or not name.strip() or name != name.lstrip():
+            raise MapError(f"{source}:{number}: expected 'key: value', got {line.strip()!r}")
+        raw[name.strip()] = _scalar(value)
+    for name in _REQUIRED:
+        if name not in raw:
+            raise MapError(f"{source}: {name}: missing required key")
+
+    def number(name: str, default: float) -> float:
+        value = raw.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+            raise MapError(f"{source}: {name}: expected a number, got {value!r}")
+        return float(value)
+
+    image = raw["image"]
+    if not isinstance(image, str) or not image:
+        raise MapError(f"{source}: image: expected a file name, got {image!r}")
+    resolution = number("resolution", 0.0)
+    if resolution <= 0:
+        raise MapError(f"{source}: resolution: must be positive, got {resolution}")
+    origin = raw["origin"]
+    if not isinstance(origin, list) or len(origin) != 3:
+        raise MapError(f"{source}: origin: expected [x, y, yaw] (3 numbers), got {origin!r}")
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin):
+        raise MapError(f"{source}: origin: expected numbers, got {origin!r}")
+    negate = raw.get("negate", 0)
+    if negate in (0, 1, "true", "false", "True", "False"):
+        negate = negate in (1, "true", "True")
+    else:
+        raise MapError(f"{source}: negate: expected 0 or 1, got {negate!r}")
+    occ = number("occupied_thresh", 0.65)
+    free = number("free_thresh", 0.196)
+    if not 0.0 <= free < occ <= 1.0:
+        raise MapError(
+            f"{source}: free_thresh: need 0 <= free_thresh < occupied_thresh <= 1, "
+            f"got {free} and {occ}"
+        )
+    mode = raw.get("mode", "trinary")
+    if mode not in ("trinary", "scale"):
+        raise MapError(f"{source}: mode: {mode!r} is not supported (trinary or scale)")
+    return MapMetadata(
+        image=image,
+        resolution=resolution,
+        origin=(float(origin[0]), float(origin[1]), float(origin[2])),
+        negate=bool(negate),
+        occupied_thresh=occ,
+        free_thresh=free,
+        mode=str(mode),
+    )
+
+
+def map_yaml_text(meta: MapMetadata) -> str:
+    """The YAML text of ``meta`` (what :func:`parse_map_yaml` reads back)."""
+    ox, oy, oyaw = meta.origin
+    return (
+        f"image: {meta.image}\n"
+        f"resolution: {meta.resolution!r}\n"
+        f"origin: [{ox!r}, {oy!r}, {oyaw!r}]\n"
+        f"negate: {int(meta.negate)}\n"
+        f"occupied_thresh: {meta.occupied_thresh!r}\n"
+        f"free_thresh: {meta.free_thresh!r}\n"
+        f"mode: {meta.mode}\n"
+    )
+
+
+def decode_image(data: bytes, source: str = "<map image>") -> NDArray[np.uint8]:
+    """Decode PGM/PNG bytes to ``(H, W)`` grey or ``(H, W, 2|4)`` with alpha, uint8."""
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise MapError(f"{source}: image: cannot decode (not a PGM/PNG image)")
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise MapError(f"{source}: image: unsupported pixel type {img.dtype}")
+    return img
+
+
+def encode_pgm(grey: NDArray[np.uint8]) -> bytes:
+    """Binary PGM (P5) bytes of an ``(H, W)`` uint8 image."""
+    g = np.ascontiguousarray(grey, dtype=np.uint8)
+    header = f"P5\n{g.shape[1]} {g.shape[0]}\n255\n".encode("ascii")
+    return header + g.tobytes()
+
+
+def occupancy_from_image(image: NDArray[np.uint8], meta: MapMetadata) -> NDArray[np.int8]:
+    """map_server's pixel rule: ``(H, W)`` int8 FREE/OCCUPIED/UNKNOWN (or 1…99 in scale mode).
+
+    The result is flipped so that row 0 is the bottom of the map.
+    """
+    alpha = None
+    if image.ndim == 3:
+        channels = image.shape[2]
+        grey = image[..., 0] if channels <= 2 else image[..., :3].mean(axis=2)
+        if channels in (2, 4):
+            alpha = image[..., -1]
+    else:
+        grey = image
+    value = grey.astype(np.float64)
+    p = value / 255.0 if meta.negate else (255.0 - value) / 255.0
+    occ = np.full(p.shape, UNKNOWN, dtype=np.int8)
+    occ[p > meta.occupied_thresh] = OCCUPIED
+    occ[p < meta.free_thresh] = FREE
+    if meta.mode == "scale":
+        between = (p >= meta.free_thresh) & (p <= meta.occupied_thresh)
+        scaled = 99.0 * (p - meta.free_thresh) / (meta.occupied_thresh - meta.free_thresh)
+        occ[between] = np.clip(np.rint(scaled[between]), 1, 99).astype(np.int8)
+    if alpha is not None:
+        occ[alpha < 255] = UNKNOWN
+    return np.ascontiguousarray(occ[::-1])
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyMap:
+    """An occupancy grid with its world frame and precomputed distance field.
+
+    ``occupancy[row, col]``: row 0 at the bottom. Cell ``(row, col)`` covers
+    ``x ∈ [col·r, (col+1)·r)``, ``y ∈ [row·r, (row+1)·r)`` in the grid frame whose pose in
+    the map frame is ``origin``. Cells with occupancy ≥ 65 count as obstacles for the
+    distance field; ``distance`` (metres, float32) is the Euclidean distance from each cell
+    centre to the nearest obstacle cell centre (the whole map's diagonal when there is none).
+    """
+
+    occupancy: NDArray[np.int8]
+    resolution: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    distance: NDArray[np.float32] = field(init=False, repr=False)
+    free_cells: NDArray[np.int64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        import cv2
+
+        occ = np.ascontiguousarray(self.occupancy, dtype=np.int8)
+        if occ.ndim != 2 or occ.size == 0:
+            raise MapError(f"map grid must be a non-empty 2-D array, got shape {occ.shape}")
+        if not self.resolution > 0:
+            raise MapError(f"resolution: must be positive, got {self.resolution}")
+        object.__setattr__(self, "occupancy", occ)
+        obstacle = occ >= 65
+        if obstacle.any():
+            # distanceTransform measures to the nearest zero pixel: obstacles are the zeros.
+            src = np.where(obstacle, 0, 255).astype(np.uint8)
+            dist = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dist = dist.astype(np.float32) * np.float32(self.resolution)
+        else:
+            diag = math.hypot(*occ.shape) * self.resolution
+            dist = np.full(occ.shape, diag, dtype=np.float32)
+        dist.setflags(write=False)
+        object.__setattr__(self, "distance", dist)
+        free = np.flatnonzero(occ.ravel() == FREE)
+        free.setflags(write=False)
+        object.__setattr__(self, "free_cells", free)
+
+    @classmethod
+    def from_image(cls, image: NDArray[np.uint8], meta: MapMetadata) -> OccupancyMap:
+        return cls(occupancy_from_image(image, meta), meta.resolution, meta.origin)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occupancy.shape  # type: ignore[return-value]
+
+    @property
+    def width_m(self) -> float:
+        return self.shape[1] * self.resolution
+
+    @property
+    def height_m(self) -> float:
+        return self.shape[0] * self.resolution
+
+    def _to_grid_frame(self, xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        ox, oy, oyaw = self.origin
+        x, y = xy[..., 0] - ox, xy[..., 1] - oy
+        if oyaw == 0.0:
+            return x, y
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        return c * x + s * y, -s * x + c * y
+
+    def world_to_cell(self, xy: ArrayLike) -> NDArray[np.int64]:
+        """``(..., 2)`` map-frame points → ``(..., 2)`` integer ``(row, col)`` (maybe outside)."""
+        gx, gy = self._to_grid_frame(np.asarray(xy, dtype=np.float64))
+        r = self.resolution
+        return np.stack([np.floor(gy / r), np.floor(gx / r)], axis=-1).astype(np.int64)
+
+    def cell_to_world(self, cells: ArrayLike) -> NDArray[np.float64]:
+        """``(..., 2)`` ``(row, col)`` → ``(..., 2)`` map-frame points at the cell centres."""
+        rc = np.asarray(cells, dtype=np.float64)
+        r = self.resolution
+        gx, gy = (rc[..., 1] + 0.5) * r, (rc[..., 0] + 0.5) * r
+        ox, oy, oyaw = self.origin
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        return np.stack([ox + c * gx - s * gy, oy + s * gx + c * gy], axis=-1)
+
+    def inside(self, cells: ArrayLike) -> NDArray[np.bool_]:
+        rc = np.asarray(cells)
+        h, w = self.shape
+        return (rc[..., 0] >= 0) & (rc[..., 0] < h) & (rc[..., 1] >= 0) & (rc[..., 1] < w)
+
+    def occupancy_at(self, xy: ArrayLike) -> NDArray[np.int8]:
+        """Occupancy at map-frame points; UNKNOWN outside the grid."""
+        rc = self.world_to_cell(xy)
+        ok = self.inside(rc)
+        out = np.full(rc.shape[:-1], UNKNOWN, dtype=np.int8)
+        out[ok] = self.occupancy[rc[ok][:, 0], rc[ok][:, 1]]
+        return out
+
+    def distance_at(self, xy: ArrayLike) -> NDArray[np.float32]:
+        """Distance to the nearest obstacle at map-frame points; ``inf`` outside the grid."""
+        rc = self.world_to_cell(xy)
+        ok = self.inside(rc)
+        out = np.full(rc.shape[:-1], np.inf, dtype=np.float32)
+        out[ok] = self.distance[rc[ok][:, 0], rc[ok][:, 1]]
+        return out
+
+    def cast_rays(
+        self, origin: ArrayLike, angles: ArrayLike, range_max: float, step: float = 0.0
+    ) -> NDArray[np.float64]:
+        """Ranges from the map-frame pose ``origin`` along ``angles`` (relative to its yaw)
+        to the first obstacle cell; NaN where nothing is hit within ``range_max``.
+
+        Ray marching at ``step`` (default a quarter cell), all beams at once.
+        """
+        o = np.asarray(origin, dtype=np.float64)
+        step = step or self.resolution / 4.0
+        t = np.arange(step, range_max, step)
+        a = o[2] + np.asarray(angles, dtype=np.float64)
+        pts = np.empty((a.size, t.size, 2))
+        pts[..., 0] = o[0] + np.cos(a)[:, None] * t[None, :]
+        pts[..., 1] = o[1] + np.sin(a)[:, None] * t[None, :]
+        hit = self.occupancy_at(pts) >= 65
+        return np.where(hit.any(axis=1), t[hit.argmax(axis=1)], np.nan)
+
+    def to_image(self) -> NDArray[np.uint8]:
+        """map_server-style grey image (row 0 at the top): 0 occupied, 254 free, 205 unknown."""
+        img = np.full(self.shape, 205, dtype=np.uint8)
+        img[self.occupancy == FREE] = 254
+        img[self.occupancy >= 65] = 0
+        return np.ascontiguousarray(img[::-1])
+
+    def metadata(self, image: str) -> MapMetadata:
+        return MapMetadata(image=image, resolution=self.resolution, origin=self.origin)

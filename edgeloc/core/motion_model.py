@@ -1,0 +1,83 @@
+"""Odometry motion model (Thrun et al., *Probabilistic Robotics* Table 5.6; Nav2's
+``DifferentialMotionModel``), vectorised over particles.
+
+The odometry increment between two odometry poses is split into a rotation towards the
+direction of travel (``rot1``), a translation and a final rotation (``rot2``). Each part is
+perturbed with zero-mean Gaussian noise whose variance grows with the motion:
+
+* ``alpha1``: rotation noise from rotation, ``alpha2``: rotation noise from translation,
+* ``alpha3``: translation noise from translation, ``alpha4``: translation noise from rotation.
+
+As in Nav2, a backwards move is not mistaken for a half turn: the rotation that drives the
+noise is the smaller of ``rot1`` and ``rot1 - pi`` (the same for ``rot2``). A skid-steer base
+(the ATRV-Jr) fits the same model with larger ``alpha1``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from edgeloc.core.geometry import wrap_angle
+
+# Below this translation the heading of travel is meaningless (Nav2 uses 1 cm too).
+MIN_TRANSLATION = 0.01
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def decompose(odom_old: ArrayLike, odom_new: ArrayLike) -> tuple[float, float, float]:
+    """``(rot1, trans, rot2)`` of the move between two odometry poses."""
+    x0, y0, t0 = (float(v) for v in np.asarray(odom_old, dtype=np.float64))
+    x1, y1, t1 = (float(v) for v in np.asarray(odom_new, dtype=np.float64))
+    c, s = math.cos(t0), math.sin(t0)
+    dx, dy = c * (x1 - x0) + s * (y1 - y0), -s * (x1 - x0) + c * (y1 - y0)
+    trans = math.hypot(dx, dy)
+    rot1 = math.atan2(dy, dx) if trans >= MIN_TRANSLATION else 0.0
+    rot2 = _wrap(t1 - t0 - rot1)
+    return rot1, trans, rot2
+
+
+def _noise_angle(rot: float) -> float:
+    return min(abs(_wrap(rot)), abs(_wrap(rot - math.pi)))
+
+
+def noise_std(
+    rot1: float, trans: float, rot2: float, alphas: tuple[float, float, float, float]
+) -> tuple[float, float, float]:
+    """Standard deviations of the ``rot1``, ``trans`` and ``rot2`` noise."""
+    a1, a2, a3, a4 = alphas
+    r1, r2 = _noise_angle(rot1), _noise_angle(rot2)
+    return (
+        math.sqrt(a1 * r1 * r1 + a2 * trans * trans),
+        math.sqrt(a3 * trans * trans + a4 * (r1 * r1 + r2 * r2)),
+        math.sqrt(a1 * r2 * r2 + a2 * trans * trans),
+    )
+
+
+def sample_motion(
+    particles: ArrayLike,
+    odom_old: ArrayLike,
+    odom_new: ArrayLike,
+    alphas: tuple[float, float, float, float],
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
+    """Move every particle ``(N, 3)`` by the odometry increment, with sampled noise."""
+    p = np.asarray(particles, dtype=np.float64)
+    rot1, trans, rot2 = decompose(odom_old, odom_new)
+    s1, st, s2 = noise_std(rot1, trans, rot2, alphas)
+    n = p.shape[0]
+    noise = rng.standard_normal((3, n))
+    rot1_hat = rot1 - s1 * noise[0]
+    trans_hat = trans - st * noise[1]
+    rot2_hat = rot2 - s2 * noise[2]
+    heading = p[:, 2] + rot1_hat
+    out = np.empty_like(p)
+    out[:, 0] = p[:, 0] + trans_hat * np.cos(heading)
+    out[:, 1] = p[:, 1] + trans_hat * np.sin(heading)
+    out[:, 2] = wrap_angle(heading + rot2_hat)
+    return out

@@ -1,0 +1,188 @@
+"""Likelihood-field laser model (Thrun et al. Table 6.3; Nav2 ``LikelihoodFieldModel``).
+
+Each beam end point is looked up in the map's precomputed distance field ``d`` (clipped at
+``max_dist``); its likelihood is ``z_hit·exp(-d²/2σ²) + z_rand/range_max``. Beams at or
+beyond the laser's maximum range, below its minimum, or NaN carry no information and are
+dropped; end points outside the map score as ``d = max_dist``. A particle's log-likelihood
+is the sum over the beams of all lasers, each laser at its mount pose on ``base_link``.
+
+For speed the per-cell log-likelihood is tabulated once per ``range_max`` (one table per
+laser type), with a one-cell border that holds the out-of-map value, so a beam costs a few
+float32 operations and one gather: no Python loop over particles or beams.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core.geometry import se2_compose, se2_inverse
+from edgeloc.core.map import FREE, UNKNOWN, OccupancyMap
+
+# Log-penalty for a particle whose own cell is an obstacle or off the map: such a pose is
+# physically impossible, but a hard zero would let one bad map cell kill the true pose.
+POSE_IN_OBSTACLE_LOG_PENALTY = -10.0
+
+
+@dataclass(frozen=True, eq=False)
+class RangeScan:
+    """One planar laser scan in the laser's own frame, plus where the laser sits.
+
+    ``ranges`` in metres (NaN = no return); beam ``i`` points at
+    ``angle_min + i·angle_increment`` (radians, counter-clockwise from the laser's x axis).
+    ``mount`` is the laser's ``(x, y, yaw)`` in ``base_link``.
+    """
+
+    ranges: NDArray[np.float64]
+    angle_min: float
+    angle_increment: float
+    range_max: float
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    range_min: float = 0.0
+
+    def angles(self) -> NDArray[np.float64]:
+        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+
+@functools.lru_cache(maxsize=64)
+def subsample_indices(count: int, max_beams: int) -> NDArray[np.int64]:
+    """Evenly spaced beam indices, at most ``max_beams`` (Nav2's ``step`` rule)."""
+    if count <= max_beams or max_beams <= 0:
+        idx = np.arange(count)
+    elif max_beams == 1:
+        idx = np.array([0])
+    else:
+        idx = np.rint(np.linspace(0, count - 1, max_beams)).astype(np.int64)
+    idx.setflags(write=False)  # cached: shared between calls
+    return idx
+
+
+def beam_endpoints(scan: RangeScan, max_beams: int) -> NDArray[np.float32]:
+    """``(B, 2)`` end points of the usable subsampled beams, in ``base_link``."""
+    idx = subsample_indices(len(scan.ranges), max_beams)
+    r = np.asarray(scan.ranges, dtype=np.float64)[idx]
+    a = scan.angle_min + scan.angle_increment * idx
+    ok = np.isfinite(r) & (r < scan.range_max) & (r > scan.range_min)
+    r, a = r[ok], a[ok]
+    mx, my, myaw = scan.mount
+    ex = mx + r * np.cos(myaw + a)
+    ey = my + r * np.sin(myaw + a)
+    return np.stack([ex, ey], axis=1).astype(np.float32)
+
+
+class LikelihoodField:
+    """The sensor model bound to one map and one set of parameters."""
+
+    def __init__(
+        self,
+        grid: OccupancyMap,
+        *,
+        z_hit: float,
+        z_rand: float,
+        sigma_hit: float,
+        max_dist: float,
+        range_max: float | None = None,
+    ) -> None:
+        self.grid = grid
+        self.z_hit = z_hit
+        self.z_rand = z_rand
+        self.sigma_hit = sigma_hit
+        self.max_dist = max_dist
+        self.range_max = range_max  # None: each scan's own range_max
+        h, w = grid.shape
+        dist = np.full((h + 2, w + 2), max_dist, dtype=np.float32)
+        dist[1:-1, 1:-1] = np.minimum(grid.distance, np.float32(max_dist))
+        self._dist = dist
+        self._tables: dict[float, NDArray[np.float32]] = {}
+        pose = np.full((h + 2, w + 2), POSE_IN_OBSTACLE_LOG_PENALTY, dtype=np.float32)
+        inner = (grid.occupancy == FREE) | (grid.occupancy == UNKNOWN)
+        pose[1:-1, 1:-1] = np.where(inner, 0.0, POSE_IN_OBSTACLE_LOG_PENALTY)
+        self._pose_table = pose.ravel()
+        self._grid_from_map = se2_inverse(grid.origin)
+        self._rotated = grid.origin[2] != 0.0
+
+    def beam_log_likelihood(self, d: NDArray, range_max: float) -> NDArray[np.float64]:
+        """Log-likelihood of beams whose end points lie ``d`` metres from an obstacle."""
+        d = np.minimum(np.asarray(d, dtype=np.float64), self.max_dist)
+        p = self.z_hit * np.exp(-(d * d) / (2.0 * self.sigma_hit**2)) + self.z_rand / range_max
+        return np.log(p)
+
+    def _table(self, rm: float) -> NDArray[np.float32]:
+        table = self._tables.get(rm)
+        if table is None:
+            table = self.beam_log_likelihood(self._dist, rm).astype(np.float32).ravel()
+            self._tables[rm] = table
+        return table
+
+    def _grid_coords(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self._rotated:
+            return se2_compose(self._grid_from_map, poses)
+        ox, oy, _ = self.grid.origin
+        return poses - np.array([ox, oy, 0.0])
+
+    def log_likelihood(
+        self, poses: NDArray[np.float64], scans: list[tuple[RangeScan, NDArray[np.float32]]]
+    ) -> tuple[NDArray[np.float64], int]:
+        """Sum of beam log-likelihoods per pose ``(N, 3)``, and the number of beams used.
+
+        ``scans`` pairs each scan with its :func:`beam_endpoints`.
+        """
+        g = self._grid_coords(np.asarray(poses, dtype=np.float64))
+        n = g.shape[0]
+        h, w = self.grid.shape
+        inv = 1.0 / self.grid.resolution
+        # Grid coordinates of all end points as one matrix product per laser:
+        # [gx; gy] = A @ [1; ex; ey], A = [[cx, c, -s], [cy, s, c]] per particle.
+        # The +1 is the padded border, so truncation towards zero floors every value.
+        a = np.empty((2 * n, 3), dtype=np.float32)
+        c, s = np.cos(g[:, 2]) * inv, np.sin(g[:, 2]) * inv
+        a[:n, 0] = g[:, 0] * inv + 1.0
+        a[:n, 1] = c
+        a[:n, 2] = -s
+        a[n:, 0] = g[:, 1] * inv + 1.0
+        a[n:, 1] = s
+        a[n:, 2] = c
+        total = np.zeros(n, dtype=np.float64)
+        # Lasers that share a table (the same range_max term) go through in one batch.
+        groups: dict[float, list[NDArray[np.float32]]] = {}
+        for scan, ends in scans:
+            if ends.shape[0]:
+                rm = self.range_max if self.range_max is not None else scan.range_max
+                groups.setdefault(rm, []).append(ends)
+        beams = 0
+        for rm, parts in groups.items():
+            ends = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            x = np.empty((3, ends.shape[0]), dtype=np.float32)
+            x[0] = 1.0
+            x[1:] = ends.T
+            cells = a @ x
+            np.clip(cells[:n], 0.0, w + 1, out=cells[:n])
+            np.clip(cells[n:], 0.0, h + 1, out=cells[n:])
+            ij = cells.astype(np.int32)
+            flat = ij[n:]
+            flat *= w + 2
+            flat += ij[:n]
+            # A matrix-vector product sums the rows faster than .sum(axis=1).
+            total += self._table(rm).take(flat) @ np.ones(ends.shape[0], dtype=np.float32)
+            beams += ends.shape[0]
+        pc = np.clip(a[:n, 0], 0.0, w + 1).astype(np.int32)
+        pr = np.clip(a[n:, 0], 0.0, h + 1).astype(np.int32)
+        total += self._pose_table[pr * (w + 2) + pc]
+        return total, beams
+
+    def mean_beam_log_likelihood(
+        self, poses: NDArray[np.float64], scans: list[RangeScan], max_beams: int
+    ) -> NDArray[np.float64]:
+        """Fit of poses as the mean log-likelihood per beam (comparable across scans)."""
+        prepared = [(s, beam_endpoints(s, max_beams)) for s in scans]
+        total, beams = self.log_likelihood(np.atleast_2d(poses), prepared)
+        return total / max(beams, 1)
+
+
+def best_possible_beam_log_likelihood(z_hit: float, z_rand: float, range_max: float) -> float:
+    """The per-beam log-likelihood of a perfect fit (end point on an obstacle)."""
+    return math.log(z_hit + z_rand / range_max)
