@@ -1,0 +1,544 @@
+"""Hokuyo URG-04LX driver: SCIP 2.0 streaming over any pyserial URL.
+
+Start-up (also after every reconnect), as the URG-04LX needs it:
+
+1. ``QT``: stops a stream left running and tells the mode apart: ``00`` = SCIP 2.0, a
+   one-character status = the SCIP 1.1 boot mode (→ send ``SCIP2.0``), ``0E`` = stuck in
+   time-adjust mode (→ ``TM2``). No answer at all → :class:`~edgeloc.errors.DeviceTimeout`.
+2. ``VV`` (a wrong SERI sum is tolerated, as some units send one), ``PP`` (the model must
+   match; its step geometry is used for the angles), ``II``.
+3. ``TM0``, *n* × ``TM1``, ``TM2``: the sensor clock offset is the median of
+   (host mid-time − sensor time) over the round trips.
+4. ``MD`` with the configured steps, cluster and skip; ``scan_count`` 0 streams until QT,
+   otherwise the request is re-issued whenever its remaining count reaches 0.
+
+:meth:`HokuyoUrg.poll` never blocks and never raises for device trouble: a disconnect, a
+stalled stream (no scan within ``timeout``, or the same timestamp three times) or a start-up
+failure closes the port and retries with bounded exponential back-off; every event is
+counted in :attr:`HokuyoUrg.counters`. A scan is only delivered whole and checksum-clean.
+
+Probe by hand: ``python -m edgeloc.drivers.hokuyo_urg /dev/ttyACM0`` (or the pts that
+``edgeloc emulate hokuyo`` prints) prints one line per scan.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import statistics
+import time
+from collections import deque
+from collections.abc import Callable, Generator
+from dataclasses import dataclass
+from typing import Any
+
+from edgeloc.drivers.hokuyo_urg_codec import (
+    DEVICE,
+    TIMESTAMP_MODULUS,
+    Deframer,
+    Message,
+    Reply,
+    Scan,
+    decode,
+    decode_time,
+    encode_ii,
+    encode_md,
+    encode_pp,
+    encode_qt,
+    encode_scan_reply,
+    encode_scip2,
+    encode_tm,
+    encode_vv,
+    status_text,
+)
+from edgeloc.drivers.serial_link import Backoff, LinkCounters, SerialLink
+from edgeloc.errors import DeviceError, DeviceTimeout, Disconnected, ProtocolError
+from edgeloc.schema import Invalid, key, section
+
+__all__ = ["HokuyoUrg", "Scan", "UrgCounters", "UrgInfo", "UrgParams", "bench_decode", "decode"]
+
+log = logging.getLogger(__name__)
+
+USB_BITS_PER_SECOND = 12_000_000  # USB full speed; the CDC port ignores the baud setting
+STALL_REPEATS = 3  # the same timestamp this often = the sensor stalled (hokuyo_node)
+QT_ATTEMPTS = 3
+SCAN_PERIOD_S = 0.1  # 600 rpm
+
+
+@section("hokuyo", "Hokuyo URG-04LX laser (SCIP 2.0; USB CDC-ACM or RS-232)")
+@dataclass(frozen=True)
+class UrgParams:
+    enabled: bool = key(True, "use this laser")
+    port: str = key(
+        "/dev/ttyACM0",
+        "serial port or pyserial URL (/dev/serial/by-id/…, spy://…, rfc2217://…, urg04lx://)",
+    )
+    usb: bool = key(True, "connected by USB (baud ignored by the sensor); false = the RS-232 port")
+    baudrate: int = key(
+        19200,
+        "line rate to open the port with (RS-232 default 19200; any value works on USB)",
+        unit="bit/s",
+        minimum=1200,
+    )
+    first_step: int = key(44, "first step to measure (44 = -119.5°, 384 = ahead)", minimum=0)
+    last_step: int = key(725, "last step to measure (725 = +119.9°)", maximum=768)
+    cluster: int = key(
+        1, "adjacent steps merged into one value (the sensor keeps the nearest)", minimum=1,
+        maximum=99,
+    )  # fmt: skip
+    skip: int = key(
+        0, "scans skipped between transmitted scans (0 = all, 10 Hz)", minimum=0, maximum=9
+    )
+    scan_count: int = key(
+        0, "scans per MD request; 0 = unlimited until QT, else re-issued as it runs out",
+        minimum=0, maximum=99,
+    )  # fmt: skip
+    model: str = key(
+        "URG-04LX", "text the PP MODL line must contain (empty = accept any SCIP 2.0 sensor)"
+    )
+    timeout: float = key(
+        0.5, "no scan for this long while streaming = stalled: reconnect", unit="s",
+        minimum=0.05,
+    )  # fmt: skip
+    reply_timeout: float = key(
+        0.3, "wait this long for each start-up reply", unit="s", minimum=0.01
+    )
+    time_sync_samples: int = key(
+        5, "TM1 round trips for the sensor clock offset (median)", minimum=1, maximum=50
+    )
+    reconnect_initial: float = key(0.1, "first reconnect delay", unit="s", minimum=0.001)
+    reconnect_max: float = key(5.0, "longest reconnect delay (doubling)", unit="s", minimum=0.01)
+
+    def check(self) -> None:
+        if self.first_step > self.last_step:
+            raise Invalid("first_step", f"{self.first_step} is after last_step {self.last_step}")
+        if self.reconnect_initial > self.reconnect_max:
+            raise Invalid("reconnect_initial", "must not exceed reconnect_max")
+
+
+@dataclass(frozen=True)
+class UrgInfo:
+    """What the sensor said about itself at start-up (VV, PP, II)."""
+
+    version: dict[str, str]
+    parameters: dict[str, str]
+    status: dict[str, str]
+    scip1_boot: bool  #: it answered in SCIP 1.1 and was switched to 2.0
+
+    @property
+    def model(self) -> str:
+        return self.parameters.get("MODL", "")
+
+    @property
+    def serial(self) -> str:
+        return self.version.get("SERI", "")
+
+
+@dataclass
+class UrgCounters(LinkCounters):
+    """Link counters plus the URG's own (``frames`` counts every decoded reply)."""
+
+    scans: int = 0
+    malformed: int = 0  #: replies with good sums but an impossible layout
+    device_errors: int = 0  #: MD refused or interrupted by the sensor (status ≠ 00/99)
+    stalls: int = 0  #: the same scan timestamp three times in a row
+    stale_replies: int = 0  #: replies nobody was waiting for (e.g. scans during start-up)
+
+
+@dataclass(frozen=True)
+class _Exchange:
+    """A start-up command's outcome: its reply (None = none before the deadline)."""
+
+    reply: Reply | None
+    sent: float
+    received: float
+
+
+Handshake = Generator[bytes, _Exchange, None]
+
+
+class HokuyoUrg:
+    """A URG-04LX streaming scans. Opens, configures and starts on construction.
+
+    ``clock`` is the host time base (monotonic seconds) every timestamp uses;
+    ``serial_factory`` replaces :func:`serial.serial_for_url` (tests).
+    Raises :class:`~edgeloc.errors.DeviceUnavailable` (cannot open),
+    :class:`~edgeloc.errors.DeviceTimeout` (no answer) or
+    :class:`~edgeloc.errors.ProtocolError` (wrong model, refused command).
+    """
+
+    def __init__(
+        self,
+        params: UrgParams | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        serial_factory: Callable[..., Any] | None = None,
+    ) -> None:
+        self.params = params or UrgParams()
+        self._clock = clock
+        self._sleep = sleep
+        self.counters = UrgCounters()
+        self._deframer = Deframer()
+        self._ready: deque[Scan] = deque()
+        self._backoff = Backoff(self.params.reconnect_initial, self.params.reconnect_max, clock)
+        self.info: UrgInfo | None = None
+        self.last_error: DeviceError | None = None
+        self._handshake: Handshake | None = None
+        self._pending: tuple[bytes, float] | None = None  # command line, sent at
+        self._streaming = False
+        self._offset: float | None = None  # host seconds − sensor seconds
+        self._sync_ms = 0
+        self._sync_host = 0.0
+        self._last_scan_at = 0.0
+        self._last_stamp = -1
+        self._same_stamp = 0
+        self._closed = True  # until the start-up sequence has succeeded
+        # with a skip, scans come (skip+1) periods apart: never call that a stall
+        self._stall_after = max(self.params.timeout, 2 * (self.params.skip + 1) * SCAN_PERIOD_S)
+        self._md = encode_md(
+            self.params.first_step,
+            self.params.last_step,
+            self.params.cluster,
+            self.params.skip,
+            self.params.scan_count,
+        )
+        kwargs = {} if serial_factory is None else {"serial_factory": serial_factory}
+        self._link = SerialLink(
+            self.params.port, self.params.baudrate, DEVICE, clock=clock, **kwargs
+        )
+        self.device = self._link.device
+        try:
+            self._start_blocking()
+        except BaseException:
+            self._link.close()
+            raise
+        self._closed = False
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop streaming (best effort) and close the port; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._link.is_open:
+            with contextlib.suppress(DeviceError):  # already gone: closing is all that is left
+                self._link.write(encode_qt())
+        self._link.close()
+
+    def __enter__(self) -> HokuyoUrg:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def streaming(self) -> bool:
+        return self._streaming
+
+    @property
+    def clock_offset(self) -> float | None:
+        """Host monotonic seconds minus sensor seconds, from the last TM sync."""
+        return self._offset
+
+    # -- scans -----------------------------------------------------------------------------------
+
+    def poll(self) -> list[Scan]:
+        """Every scan completed since the last call; never blocks, never raises for faults."""
+        self._pump(0.0)
+        out = list(self._ready)
+        self._ready.clear()
+        return out
+
+    def read(self, timeout: float = 1.0) -> Scan:
+        """The next scan, waiting up to ``timeout`` s (DeviceTimeout naming the cause)."""
+        deadline = self._clock() + timeout
+        while not self._ready:
+            left = deadline - self._clock()
+            if left <= 0:
+                cause = f"no scan within {timeout:g} s"
+                if self.last_error is not None:
+                    cause += f" (last problem: {self.last_error.cause})"
+                raise DeviceTimeout(self.device, cause)
+            self._pump(min(left, 0.05))
+        return self._ready.popleft()
+
+    # -- the engine ------------------------------------------------------------------------------
+
+    def _pump(self, wait: float) -> None:
+        if self._closed:
+            raise Disconnected(self.device, "driver is closed")
+        if not self._link.is_open:
+            self._reconnect()
+            if not self._link.is_open:
+                if wait > 0:
+                    self._sleep(min(wait, max(self._backoff.wait_left(), 0.001)))
+                return
+        try:
+            data = self._link.read_some(wait) if wait > 0 else self._link.read_available()
+            now = self._clock()
+            self._receive(data, now)
+            self._check_deadlines(now)
+        except DeviceError as exc:
+            self._lost(exc)
+
+    def _receive(self, data: bytes, now: float) -> None:
+        if data:
+            self.counters.bytes_in += len(data)
+        for message in self._deframer.feed(data):
+            self.counters.frames += 1
+            self._handle(message, now)
+        self.counters.dropped_bytes = self._deframer.dropped_bytes
+        self.counters.checksum_errors = self._deframer.checksum_errors
+        self.counters.malformed = self._deframer.malformed
+
+    def _handle(self, message: Message, now: float) -> None:
+        if self._handshake is not None:
+            if (
+                isinstance(message, Reply)
+                and self._pending is not None
+                and message.echo.encode("latin-1") + b"\n" == self._pending[0]
+            ):
+                self._advance(_Exchange(message, self._pending[1], now))
+            else:
+                self.counters.stale_replies += 1
+            return
+        if isinstance(message, Scan):
+            self._accept_scan(message, now)
+        elif message.command in ("MD", "MS"):
+            if message.status != "00":
+                self.counters.device_errors += 1
+                log.warning(
+                    "%s: MD answered %s (%s); re-issuing",
+                    self.device,
+                    message.status,
+                    status_text(message.status),
+                )
+                self._send(self._md)
+        else:
+            self.counters.stale_replies += 1
+
+    def _accept_scan(self, scan: Scan, now: float) -> None:
+        p = self.params
+        if (scan.first_step, scan.last_step, scan.cluster) != (
+            p.first_step,
+            p.last_step,
+            max(p.cluster, 1),
+        ):
+            self.counters.stale_replies += 1  # from an earlier request
+            return
+        if scan.timestamp == self._last_stamp:
+            self._same_stamp += 1
+            if self._same_stamp >= STALL_REPEATS - 1:
+                self.counters.stalls += 1
+                raise DeviceTimeout(self.device, f"timestamp stuck at {scan.timestamp} ms")
+        else:
+            self._same_stamp = 0
+        self._last_stamp = scan.timestamp
+        self._last_scan_at = now
+        wire_bytes = _wire_length(scan)
+        delay = (
+            wire_bytes * 8 / USB_BITS_PER_SECOND
+            if p.usb
+            else self._link.transmission_delay(wire_bytes)
+        )
+        device_ms = self._unwrap(scan.timestamp, now)
+        sensor_time = device_ms / 1000.0 + self._offset if self._offset is not None else math.nan
+        geometry = {}
+        if self.info is not None:
+            pp = self.info.parameters
+            geometry = {
+                "front_step": int(pp.get("AFRT", scan.front_step)),
+                "steps_per_turn": int(pp.get("ARES", scan.steps_per_turn)),
+            }
+        self._ready.append(
+            dataclasses.replace(
+                scan,
+                device_time_ms=device_ms,
+                host_time=now - delay,
+                sensor_time=sensor_time,
+                **geometry,
+            )
+        )
+        self.counters.scans += 1
+        if p.scan_count and scan.remaining == 0:
+            self._send(self._md)
+
+    def _unwrap(self, stamp: int, now: float) -> int:
+        """24-bit sensor ms → ms since the sync epoch: the wrap closest to the host's guess."""
+        expected = self._sync_ms + (now - self._sync_host) * 1000.0
+        wraps = round((expected - stamp) / TIMESTAMP_MODULUS)
+        return stamp + wraps * TIMESTAMP_MODULUS
+
+    def _check_deadlines(self, now: float) -> None:
+        if self._handshake is not None and self._pending is not None:
+            if now - self._pending[1] > self.params.reply_timeout:
+                self._advance(_Exchange(None, self._pending[1], now))
+        elif self._streaming and now - self._last_scan_at > self._stall_after:
+            self.counters.timeouts += 1
+            raise DeviceTimeout(
+                self.device, f"no scan for {now - self._last_scan_at:.2f} s while streaming"
+            )
+
+    def _send(self, command: bytes) -> None:
+        self._link.write(command)
+        self.counters.bytes_out += len(command)
+
+    def _lost(self, exc: DeviceError) -> None:
+        """Close after a failure and let the back-off schedule the next attempt."""
+        self.last_error = exc
+        if isinstance(exc, Disconnected):
+            self.counters.disconnects += 1
+        log.warning("%s: %s; reconnecting", self.device, exc.cause)
+        self._link.close()
+        self._streaming = False
+        self._handshake = None
+        self._pending = None
+        self._deframer.clear()  # a half reply must never join the next connection's bytes
+        self._backoff.failed()
+
+    def _reconnect(self) -> None:
+        if not self._backoff.ready():
+            return
+        try:
+            self._link.open()
+            self._deframer.clear()
+            self._begin_handshake()
+        except DeviceError as exc:
+            self.last_error = exc
+            self._link.close()
+            self._backoff.failed()
+
+    # -- start-up sequence ---------------------------------------------------------------------
+
+    def _begin_handshake(self) -> None:
+        self._streaming = False
+        self._handshake = self._startup()
+        self._advance(None)
+
+    def _advance(self, exchange: _Exchange | None) -> None:
+        """Feed the start-up generator one outcome; send its next command or finish."""
+        assert self._handshake is not None
+        try:
+            command = next(self._handshake) if exchange is None else self._handshake.send(exchange)
+        except StopIteration:
+            self._handshake = None
+            self._pending = None
+            self._streaming = True
+            self._last_scan_at = self._clock()
+            self._last_stamp, self._same_stamp = -1, 0
+            if self.counters.reconnects or self._backoff.failures:
+                self.counters.reconnects += 1
+                log.info("%s: reconnected, streaming", self.device)
+            self._backoff.succeeded()
+            self.last_error = None
+            return
+        self._send(command)
+        self._pending = (command, self._clock())
+
+    def _start_blocking(self) -> None:
+        """Run the start-up sequence to the end, waiting on the port (constructor)."""
+        self._begin_handshake()
+        while self._handshake is not None:
+            data = self._link.read_some(0.02)
+            now = self._clock()
+            self._receive(data, now)
+            self._check_deadlines(now)
+        self._backoff.succeeded()
+
+    def _startup(self) -> Handshake:
+        p = self.params
+        scip1 = False
+        reply = None
+        for _ in range(QT_ATTEMPTS):
+            reply = (yield encode_qt()).reply
+            if reply is not None:
+                break
+        if reply is None:
+            raise DeviceTimeout(
+                self.device,
+                f"no answer to QT ({QT_ATTEMPTS} × {p.reply_timeout:g} s): powered, right "
+                f"port{', right baud' if not p.usb else ''}?",
+            )
+        if reply.scip1:
+            scip1 = True
+            switched = (yield encode_scip2()).reply
+            if switched is None or switched.status not in ("0", "0E"):
+                raise ProtocolError(
+                    self.device,
+                    "SCIP 1.1 sensor refused SCIP2.0 (firmware before 3.x cannot switch)",
+                )
+            reply = (yield encode_qt()).reply
+        elif reply.status == "0E":  # left in time-adjust mode by an earlier crash
+            yield encode_tm(2)
+            reply = (yield encode_qt()).reply
+        _expect(self.device, reply, "QT", ("00",))
+        version = _expect(self.device, (yield encode_vv()).reply, "VV", ("00",))
+        if version.bad_sums:
+            log.warning("%s: VV reply has %d bad sums (known firmware quirk)", self.device,
+                        version.bad_sums)  # fmt: skip
+        parameters = _expect(self.device, (yield encode_pp()).reply, "PP", ("00",)).params()
+        status = _expect(self.device, (yield encode_ii()).reply, "II", ("00",)).params()
+        model = parameters.get("MODL", "")
+        if p.model and p.model not in model:
+            raise ProtocolError(self.device, f"expected a {p.model}, the sensor says {model!r}")
+        amin = int(parameters.get("AMIN", 0))
+        amax = int(parameters.get("AMAX", 768))
+        if not amin <= p.first_step <= p.last_step <= amax:
+            raise ProtocolError(
+                self.device,
+                f"steps {p.first_step}..{p.last_step} outside the measurable {amin}..{amax}",
+            )
+        self.info = UrgInfo(dict(version.params()), parameters, status, scip1)
+        yield from self._time_sync()
+        _expect(self.device, (yield self._md).reply, "MD", ("00",))
+
+    def _time_sync(self) -> Handshake:
+        _expect(self.device, (yield encode_tm(0)).reply, "TM0", ("00", "02"))
+        samples: list[tuple[float, int]] = []
+        previous = None
+        wraps = 0
+        for _ in range(self.params.time_sync_samples):
+            ex = yield encode_tm(1)
+            reply = _expect(self.device, ex.reply, "TM1", ("00",))
+            stamp = decode_time(reply)
+            if previous is not None and stamp < previous - TIMESTAMP_MODULUS // 2:
+                wraps += 1
+            previous = stamp
+            samples.append(((ex.sent + ex.received) / 2.0, stamp + wraps * TIMESTAMP_MODULUS))
+        _expect(self.device, (yield encode_tm(2)).reply, "TM2", ("00", "03"))
+        self._offset = statistics.median(host - ms / 1000.0 for host, ms in samples)
+        self._sync_host, self._sync_ms = samples[0]
+
+
+def _expect(device: str, reply: Reply | None, what: str, ok: tuple[str, ...]) -> Reply:
+    if reply is None:
+        raise DeviceTimeout(device, f"no reply to {what}")
+    if reply.status not in ok:
+        raise ProtocolError(device, f"{what} answered {reply.status} ({status_text(reply.status)})")
+    return reply
+
+
+def _wire_length(scan: Scan) -> int:
+    """Bytes the scan message took on the wire (for the transmission-delay correction)."""
+    width = 3 if scan.command in ("MD", "GD") else 2
+    chars = len(scan.raw) * width
+    lines = -(-chars // 64)
+    echo = 15 if scan.command in ("MD", "MS") else 12
+    return echo + 1 + len(scan.tag) + 4 + 6 + chars + 2 * lines + 1
+
+
+def bench_decode(repeats: int = 2000) -> float:
+    """Microseconds of CPU per decode of one full 682-value MD scan message (2140 bytes)."""
+    import numpy as np
+
+    raw = np.random.default_rng(0).integers(20, 5600, 682)
+    frame = encode_scan_reply(b"MD0044072501000", b"99", 123_456, raw, 3)
+    decode(frame)  # warm up
+    start = time.process_time()
+    for _ in range(repeats):
+        decode(frame)
+    return (time.process_time() - start) / repeats * 1e6
