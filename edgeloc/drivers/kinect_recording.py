@@ -14,6 +14,12 @@ plays (``shared/reference/kinect-freenect.md`` §8)::
 (``%u``). fakenect sleeps the recorded gaps between lines, so the times set the replay pace.
 A listed file that is missing, or a ``\\r`` in INDEX.txt, makes fakenect exit the whole
 process, so the writer adds a line only after its file is complete.
+
+Two conventions make replays through the sync API lossless (observed with 0.5.3):
+a tilt record ``lead_in`` before the first frame (fakenect drops lines of a stream that is
+not started yet, and the sync API starts each stream at its first call), and one
+``tail`` after the last frame (when INDEX runs out fakenect ends the stream and
+libfreenect_sync frees its buffers at once, which can swallow the last frame).
 """
 
 from __future__ import annotations
@@ -208,13 +214,14 @@ def write_recording(
     tick_hz: float = 60e6,
     tilt: RawTilt | None = None,
     lead_in_s: float = 0.3,
+    tail_s: float = 0.1,
 ) -> Path:
     """Write (rgb, raw depth) pairs as a paced recording.
 
-    A tilt record comes first, then ``lead_in_s`` of silence: fakenect drops lines of a
-    stream that is not started yet, and the lead-in gives the reader time to start both.
-    Device timestamps advance by ``tick_hz / rate_hz`` per frame; RGB is stamped 1 % of
-    a frame period after its depth frame, as on the device (the streams are not locked).
+    With ``tilt``, a tilt record comes ``lead_in_s`` before the first frame and another
+    ``tail_s`` after the last (see the module docstring). Device timestamps advance by
+    ``tick_hz / rate_hz`` per frame; RGB is stamped 1 % of a frame period after its depth
+    frame (the two streams are not locked on the device).
     """
     with RecordingWriter(directory) as writer:
         if tilt is not None:
@@ -225,4 +232,7 @@ def write_recording(
             ts = (i + 1) * period_ticks
             writer.add_depth(raw, ts, t)
             writer.add_rgb(rgb, ts + period_ticks // 100, t + 0.1 / rate_hz)
+        if tilt is not None:
+            end = start_time + lead_in_s + len(frames) / rate_hz + tail_s
+            writer.add_tilt(tilt, len(frames) * period_ticks, end)
     return Path(directory)
