@@ -57,10 +57,16 @@ Safety
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import logging
 import math
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from edgeloc.drivers import rflex_codec as rflex
 from edgeloc.drivers.rflex_codec import (
@@ -82,6 +88,8 @@ from edgeloc.drivers.rflex_codec import (
     encode_status_request,
     parse_report,
 )
+from edgeloc.drivers.serial_link import Backoff, LinkCounters, SerialLink
+from edgeloc.errors import DeviceError, DeviceTimeout, Disconnected, EdgelocError
 from edgeloc.schema import Invalid, key, section
 
 if TYPE_CHECKING:
@@ -89,6 +97,8 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
 __all__ = [
+    "AtrvBase",
+    "BaseCounters",
     "BaseParams",
     "BaseStatus",
     "Odometry",
@@ -272,6 +282,15 @@ class OdometryIntegrator:
         self._velocity = 0
         self._last: tuple[int, int] | None = None  # counters at the last integration
 
+    def rebase(self) -> None:
+        """Keep the pose but take the next report pair as the new counter baseline.
+
+        Used after a reconnect: the counters may have jumped (controller power cycle)
+        and the motion while disconnected is unknown anyway.
+        """
+        self._distance = None
+        self._last = None
+
     def feed(self, report: SystemReport, stamp: float) -> Odometry | None:
         if report.axis == rflex.AXIS_TRANSLATION:
             self._distance = report.position
@@ -345,8 +364,8 @@ def velocity_commands(
     """The two MOT_AXIS_SET_DIR packets for ``v`` (m/s) and ``w`` (rad/s, + = CCW).
 
     Speeds are clamped to ``max_speed``/``max_rotation``; the acceleration field is the
-    configured acceleration, or the deceleration when the axis slows down or reverses
-    relative to ``previous`` (the last command). See the module docstring for the quirks.
+    configured acceleration, or the deceleration when the axis stops, slows down or
+    reverses relative to ``previous`` (the last command). See the module docstring for the quirks.
     """
     if not (math.isfinite(v) and math.isfinite(w)):
         raise ValueError(f"velocity must be finite, got v={v}, w={w}")
@@ -356,7 +375,7 @@ def velocity_commands(
     dconv, aconv = params.distance_conversion, params.angle_conversion
 
     def slowing(new: float, old: float) -> bool:
-        return abs(new) < abs(old) or new * old < 0.0
+        return new == 0.0 or abs(new) < abs(old) or new * old < 0.0
 
     trans_acc = params.deceleration if slowing(v, previous[0]) else params.acceleration
     rot_acc = params.rot_deceleration if slowing(w, previous[1]) else params.rot_acceleration
@@ -384,6 +403,381 @@ def velocity_commands(
     return b"".join(encode_packet(p, stuffed=params.stuff_commands) for p in packets)
 
 
+# --------------------------------------------------------------------------- driver
+
+INIT_GAP = 0.005  # s between start-up packets: the controller may lose back-to-back commands
+RECONNECT_INITIAL = 0.1  # s, first back-off after the port vanished
+RECONNECT_MAX = 2.0  # s, longest back-off
+
+
+@dataclass
+class BaseCounters(LinkCounters):
+    """Link counters plus what the base driver itself counts."""
+
+    frame_errors: int = 0  # packets dropped for length/escape problems (not checksum)
+    odometry: int = 0
+    status: int = 0
+    sonar: int = 0
+    glitches: int = 0
+    velocity_commands: int = 0
+    watchdog_stops: int = 0
+
+
+class AtrvBase:
+    """The ATRV-Jr base: a context manager; :meth:`poll` every loop tick.
+
+    Opening sends the start-up sequence (motion defaults, periodic odometry reports for
+    both axes, a status request, sonar on if configured, a zero-velocity command, and the
+    brake *set* unless ``release_brake``). :meth:`poll` never blocks and never raises for
+    a vanished or silent port: it reconnects under bounded exponential back-off, re-sends
+    the start-up sequence, and counts what happened in :attr:`counters`. See the module
+    docstring for the watchdog and the stop-and-brake on close.
+
+    :raises DeviceUnavailable: the port cannot be opened (from the constructor).
+    """
+
+    def __init__(
+        self,
+        params: BaseParams | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        serial_factory: Callable[..., Any] | None = None,
+    ) -> None:
+        self._closed = True  # until the end of __init__: close() has nothing to undo
+        self.params = params or BaseParams()
+        self._clock = clock
+        self._sleep = sleep
+        self.counters = BaseCounters()
+        self._odometry = OdometryIntegrator(
+            self.params.distance_conversion,
+            self.params.angle_conversion,
+            self.params.glitch_distance,
+        )
+        self._buf = bytearray()
+        self._pending: deque[Message] = deque()
+        self._commanded = (0.0, 0.0)
+        self._last_command: float | None = None
+        self._last_stop: float | None = None
+        self._brake_wanted = not self.params.release_brake
+        self._sonar_on = self.params.sonar
+        self._last_report = clock()
+        self._next_status = clock()
+        self.last_odometry: Odometry | None = None
+        self.last_status: BaseStatus | None = None
+        self.last_error: DeviceError | None = None
+        self._backoff = Backoff(RECONNECT_INITIAL, RECONNECT_MAX, clock)
+        link_kw = {} if serial_factory is None else {"serial_factory": serial_factory}
+        self._link = SerialLink(self.params.port, self.params.baud, DEVICE, clock=clock, **link_kw)
+        try:
+            self._initialize(clock())
+        except BaseException:
+            self._link.close()
+            raise
+        self._closed = False
+
+    # -- public ------------------------------------------------------------------------------
+
+    @property
+    def device(self) -> str:
+        return self._link.device
+
+    @property
+    def connected(self) -> bool:
+        return self._link.is_open
+
+    @property
+    def brake(self) -> bool | None:
+        """The brake as the controller last reported it (None before the first status)."""
+        return None if self.last_status is None else self.last_status.brake
+
+    @property
+    def battery(self) -> float | None:
+        """Battery volts last reported (None before the first status)."""
+        return None if self.last_status is None else self.last_status.battery
+
+    def poll(self) -> list[Message]:
+        """Messages completed since the last call (never blocks)."""
+        self._require_open()
+        try:
+            now = self._clock()
+            if not self._link.is_open:
+                self._reconnect(now)
+            if self._link.is_open:
+                try:
+                    self._buf += self._link.read_available()
+                except Disconnected as exc:
+                    self._lost(exc)
+            messages = list(self._pending)
+            self._pending.clear()
+            messages += self._ingest(now)
+            self._housekeeping(now)
+            return messages
+        except BaseException:
+            self._emergency_stop()
+            raise
+
+    def read(self, timeout: float) -> Message:
+        """The next message, waiting up to ``timeout`` s.
+
+        :raises DeviceTimeout: nothing arrived in time (silent base, unplugged cable).
+        """
+        deadline = self._clock() + timeout
+        while True:
+            messages = self.poll()
+            if messages:
+                self._pending.extend(messages[1:])
+                return messages[0]
+            left = deadline - self._clock()
+            if left <= 0:
+                self.counters.timeouts += 1
+                raise DeviceTimeout(self.device, f"no report within {timeout:.2f} s")
+            try:
+                if self._link.is_open:
+                    self._buf += self._link.read_some(min(left, 0.05))
+                else:
+                    self._sleep(min(left, max(self._backoff.wait_left(), 0.01)))
+            except Disconnected as exc:
+                self._lost(exc)
+            except BaseException:
+                self._emergency_stop()
+                raise
+
+    def set_velocity(self, v: float, w: float) -> None:
+        """Command ``v`` m/s forward and ``w`` rad/s counter-clockwise (both clamped).
+
+        Call at the loop rate: after ``watchdog_timeout`` without a call the driver stops
+        the base itself. A command while the port is down is dropped (the controller's
+        failsafe holds the robot) but still counts for the watchdog.
+
+        :raises ValueError: ``v`` or ``w`` is not finite.
+        """
+        self._require_open()
+        wire = velocity_commands(v, w, self.params, previous=self._commanded)
+        self._commanded = (v, w)
+        self._last_command = self._clock()
+        self._last_stop = None
+        self.counters.velocity_commands += 1
+        self._send(wire)
+
+    def stop(self) -> None:
+        """Command zero velocity (a command like any other: it feeds the watchdog)."""
+        self.set_velocity(0.0, 0.0)
+
+    def set_brake(self, on: bool) -> None:
+        """Set (True) or release (False) the brake; setting it stops the base first."""
+        self._require_open()
+        self._brake_wanted = on
+        if on:
+            self._send(velocity_commands(0.0, 0.0, self.params, previous=self._commanded))
+            self._commanded = (0.0, 0.0)
+        self._send(self._encode(rflex.brake_set() if on else rflex.brake_release()))
+
+    def set_sonar(self, on: bool) -> None:
+        """Start or stop the sonar ring (reports come back as :class:`SonarScan`)."""
+        self._require_open()
+        self._sonar_on = on
+        self._send(self._encode(rflex.sonar_run(on)))
+
+    def close(self) -> None:
+        """Stop, brake, switch reports off and close the port (idempotent, never raises
+        for a port that is already gone)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._link.is_open:
+            try:
+                self._send_sequence(self._shutdown_packets())
+            except DeviceError as exc:
+                log.warning("%s: could not stop and brake on close: %s", self.device, exc)
+        self._link.close()
+
+    def __enter__(self) -> AtrvBase:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if not getattr(self, "_closed", True):
+            with contextlib.suppress(Exception):  # interpreter shutdown: nobody to tell
+                self.close()
+
+    # -- start-up, shutdown ----------------------------------------------------------------
+
+    def _encode(self, packet: Packet) -> bytes:
+        return encode_packet(packet, stuffed=self.params.stuff_commands)
+
+    def _startup_packets(self) -> list[bytes]:
+        p = self.params
+        packets = [
+            self._encode(rflex.set_defaults()),
+            self._encode(rflex.report_request(round(p.report_period * 1e6), rflex.BOTH_AXES)),
+            self._encode(rflex.status_request()),
+        ]
+        if self._sonar_on:
+            packets.append(self._encode(rflex.sonar_run(True)))
+        packets.append(velocity_commands(0.0, 0.0, p, previous=self._commanded))
+        packets.append(
+            self._encode(rflex.brake_set() if self._brake_wanted else rflex.brake_release())
+        )
+        return packets
+
+    def _shutdown_packets(self) -> list[bytes]:
+        packets = [
+            velocity_commands(0.0, 0.0, self.params, previous=self._commanded),
+            self._encode(rflex.brake_set()),
+        ]
+        if self._sonar_on:
+            packets.append(self._encode(rflex.sonar_run(False)))
+        packets.append(self._encode(rflex.report_request(0, 0)))
+        return packets
+
+    def _initialize(self, now: float) -> None:
+        self._buf.clear()
+        self._odometry.rebase()
+        self._send_sequence(self._startup_packets())
+        self._commanded = (0.0, 0.0)
+        self._last_report = now
+        self._next_status = now + self.params.status_period
+
+    def _send_sequence(self, packets: Sequence[bytes]) -> None:
+        for i, wire in enumerate(packets):
+            if i:
+                self._sleep(INIT_GAP)
+            self._link.write(wire)
+            self.counters.bytes_out += len(wire)
+
+    def _emergency_stop(self) -> None:
+        """Best effort stop and brake on an unexpected exception path (never raises)."""
+        if self._closed or not self._link.is_open:
+            return
+        try:
+            for wire in self._shutdown_packets()[:2]:
+                self._link.write(wire)
+        except DeviceError as exc:
+            log.warning("%s: emergency stop failed: %s", self.device, exc)
+
+    # -- I/O ---------------------------------------------------------------------------------
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise Disconnected(self.device, "driver is closed")
+
+    def _send(self, wire: bytes) -> None:
+        if not self._link.is_open:
+            return
+        try:
+            self._link.write(wire)
+            self.counters.bytes_out += len(wire)
+        except Disconnected as exc:
+            self._lost(exc)
+
+    def _lost(self, exc: DeviceError) -> None:
+        self.last_error = exc
+        self.counters.disconnects += 1
+        self._link.close()
+        self._buf.clear()
+        self._backoff.failed()
+        log.warning("%s: %s; reconnecting", self.device, exc.cause)
+
+    def _reconnect(self, now: float) -> None:
+        if not self._backoff.ready():
+            return
+        try:
+            self._link.open()
+            self._initialize(now)
+        except DeviceError as exc:
+            self._link.close()
+            self.last_error = exc
+            delay = self._backoff.failed()
+            log.debug("%s: reconnect failed (%s), next try in %.1f s", self.device, exc, delay)
+            return
+        self._backoff.succeeded()
+        self.counters.reconnects += 1
+        log.info("%s: reconnected", self.device)
+
+    def _ingest(self, now: float) -> list[Message]:
+        buf = self._buf
+        messages: list[Message] = []
+        pos = 0
+        while pos < len(buf):
+            step = decode_detailed(buf, pos)
+            if step.consumed == 0:
+                break
+            pos += step.consumed
+            if step.packet is None:
+                if step.error == "checksum":
+                    self.counters.checksum_errors += 1
+                elif step.error != "garbage":
+                    self.counters.frame_errors += 1
+                self.counters.dropped_bytes += step.consumed
+                continue
+            self.counters.frames += 1
+            # the packet's last byte arrived before everything still behind it in the read
+            stamp = now - self._link.transmission_delay(len(buf) - pos)
+            message = self._message(step.packet, now, stamp)
+            if message is not None:
+                messages.append(message)
+        self.counters.bytes_in += pos
+        del buf[:pos]
+        return messages
+
+    def _message(self, packet: Packet, now: float, stamp: float) -> Message | None:
+        report = parse_report(packet)
+        if isinstance(report, SystemReport):
+            self._last_report = now
+            self.last_error = None  # reports flow again
+            odometry = self._odometry.feed(report, stamp)
+            self.counters.glitches = self._odometry.glitches
+            if odometry is not None:
+                self.counters.odometry += 1
+                self.last_odometry = odometry
+            return odometry
+        if isinstance(report, StatusReport):
+            status = BaseStatus(
+                battery_volts(report, self.params.power_offset),
+                report.brake,
+                report.timestamp,
+                stamp,
+            )
+            self.counters.status += 1
+            self.last_status = status
+            return status
+        if isinstance(report, SonarReport) and self._sonar_on:
+            self.counters.sonar += 1
+            return sonar_scan(report, self.params, stamp)
+        return None
+
+    def _housekeeping(self, now: float) -> None:
+        if not self._link.is_open:
+            return
+        p = self.params
+        if now >= self._next_status:
+            self._next_status = now + p.status_period
+            self._send(self._encode(rflex.status_request()))
+        stale = self._last_command is not None and now - self._last_command > p.watchdog_timeout
+        if stale and (self._last_stop is None or now - self._last_stop >= p.watchdog_timeout):
+            if self._commanded != (0.0, 0.0):
+                self.counters.watchdog_stops += 1
+                log.warning("%s: no velocity command for %.2f s: stopping", self.device,
+                            now - self._last_command)  # fmt: skip
+            self._send(velocity_commands(0.0, 0.0, p, previous=self._commanded))
+            self._commanded = (0.0, 0.0)
+            self._last_stop = now
+        if self._link.is_open and now - self._last_report > p.report_timeout:
+            self.counters.timeouts += 1
+            silence = DeviceTimeout(
+                self.device, f"no odometry report for {now - self._last_report:.1f} s"
+            )
+            log.warning("%s: %s; reopening", self.device, silence.cause)
+            self._link.close()
+            self._backoff.succeeded()  # reopen right away, back off only if that fails
+            self._reconnect(now)
+            self.last_error = silence
+            self._last_report = now
+
+
 # --------------------------------------------------------------------------- benchmark
 
 
@@ -408,3 +802,74 @@ def bench_decode(packets: int = 20_000) -> float:
         parse_report(packet)
     elapsed = time.perf_counter() - start
     return elapsed / len(found) * 1e6
+
+
+# --------------------------------------------------------------------------- probe
+
+
+def _probe(argv: Sequence[str] | None = None) -> int:
+    """``python -m edgeloc.drivers.atrv_base PORT``: print odometry and battery."""
+    parser = argparse.ArgumentParser(
+        prog="python -m edgeloc.drivers.atrv_base",
+        description="Talk to an ATRV-Jr base (or `edgeloc emulate base`): print odometry, "
+        "battery and brake. Without --drive the brake stays on and nothing moves.",
+    )
+    parser.add_argument("port", help="serial port or URL, e.g. /dev/ttyR0 or /dev/pts/5")
+    parser.add_argument("--baud", type=int, default=115200)
+    parser.add_argument("--seconds", type=float, default=5.0, help="how long to run")
+    parser.add_argument(
+        "--drive",
+        nargs=2,
+        type=float,
+        metavar=("V", "W_DEG"),
+        help="release the brake and drive V m/s, W deg/s (for calibration runs)",
+    )
+    parser.add_argument("--sonar", action="store_true", help="run the sonar ring")
+    args = parser.parse_args(argv)
+    from edgeloc.sim.emulators.urlhandler import register_url_handlers
+
+    register_url_handlers()  # so rflex://… works here too
+    params = BaseParams(
+        port=args.port, baud=args.baud, release_brake=args.drive is not None, sonar=args.sonar
+    )
+    out = sys.stdout
+    try:
+        with AtrvBase(params) as base:
+            end = time.monotonic() + args.seconds
+            while time.monotonic() < end:
+                if args.drive is not None:
+                    base.set_velocity(args.drive[0], math.radians(args.drive[1]))
+                try:
+                    message = base.read(0.2)
+                except DeviceTimeout as exc:
+                    out.write(f"waiting: {exc.cause}\n")
+                    continue
+                out.write(_describe(message) + "\n")
+                out.flush()
+            out.write(f"counters: {base.counters.as_dict()}\n")
+    except EdgelocError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+def _describe(message: Message) -> str:
+    if isinstance(message, Odometry):
+        return (
+            f"odom x={message.x:+.3f} m y={message.y:+.3f} m "
+            f"yaw={math.degrees(message.yaw):+7.2f}° v={message.v:+.3f} m/s "
+            f"w={math.degrees(message.w):+6.1f}°/s  counters d={message.distance_counter} "
+            f"b={message.bearing_counter} travelled={message.travelled:.3f} m "
+            f"turned={math.degrees(message.turned):.1f}°"
+        )
+    if isinstance(message, BaseStatus):
+        return f"status battery={message.battery:.2f} V brake={'on' if message.brake else 'off'}"
+    echoes = [float(r) for r in message.ranges if not math.isnan(r)]
+    nearest = f", nearest {min(echoes):.2f} m" if echoes else ""
+    return f"sonar {len(message.ids)} beams, {len(echoes)} echoes{nearest}"
+
+
+if __name__ == "__main__":
+    sys.exit(_probe())
