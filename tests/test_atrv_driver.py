@@ -14,6 +14,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edgeloc.drivers import rflex_codec as rflex
 from edgeloc.drivers.atrv_base import (
@@ -443,3 +445,43 @@ def test_emulator_options_are_checked():
 def test_bench_decode_returns_microseconds():
     us = bench_decode(packets=300)
     assert 0 < us < 10_000
+
+
+def test_raw_host_commands_are_understood_too(sim):
+    url = "rflex://rawcmd?noise=0"
+    with open_base(url, sim, release_brake=True, stuff_commands=False) as base:
+        run(base, sim, 1.0, command=(0.3, 0.5))
+        v, w = emulator(url).velocity
+    assert v == pytest.approx(0.3, abs=1e-3) and w == pytest.approx(0.5, abs=1e-3)
+
+
+class ScriptedPort(RecordingPort):
+    """Answers reads from a script of byte chunks."""
+
+    def __init__(self, chunks: list[bytes]) -> None:
+        super().__init__()
+        self.chunks = list(chunks)
+
+    def read(self, size: int = 1) -> bytes:
+        return self.chunks.pop(0) if self.chunks else b""
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.binary(max_size=80), max_size=8))
+def test_driver_survives_arbitrary_input(chunks):
+    clock = SimTime()
+    good = rflex.encode_system_report(rflex.SystemReport(0, 5, 0, 0, 0, 1)) + (
+        rflex.encode_system_report(rflex.SystemReport(1, 7, 0, 0, 0, 1))
+    )
+    port = ScriptedPort([*chunks, good])
+    base = AtrvBase(BaseParams(port="/dev/fake"), clock=clock, sleep=clock.sleep,
+                    serial_factory=lambda *a, **k: port)  # fmt: skip
+    try:
+        messages: list[object] = []
+        for _ in range(len(chunks) + 3):
+            clock.sleep(0.01)
+            messages += base.poll()
+        # whatever came before, the good pair at the end is decoded once garbage is flushed
+        assert base.counters.frames >= 2 or base.counters.dropped_bytes > 0
+    finally:
+        base.close()

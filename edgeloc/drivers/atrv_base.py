@@ -20,15 +20,17 @@ changes; 87462.73/36277.67 in CARMEN). The default here is **90810 ticks/m and 3
 ticks/rad**, the only pair two independent drivers agree on. They change with tyre wear
 and wheel swaps, so calibrate each robot:
 
-1. *Distance*: mark the floor, drive straight ~5 m (``edgeloc`` teleop or any velocity
-   source), measure the true distance ``D`` with a tape. The probe
-   (``python -m edgeloc.drivers.atrv_base PORT``) prints the raw distance counter; take
-   ``Δticks`` between start and end. Set ``distance_conversion = Δticks / D``.
-   Equivalently: new = old × (odometry distance ÷ true distance).
-2. *Angle*: spin in place exactly 360° (align a floor mark, count full turns — several
-   turns average out the error), read ``Δticks`` of the bearing counter and set
-   ``angle_conversion = Δticks / (2π · turns)``, or new = old × (odometry turn ÷ true turn).
-   Skid steering slips more on carpet than on tiles: calibrate on the floor you run on.
+1. *Distance*: mark the start on the floor and drive straight about 5 m, e.g. with the
+   probe: ``python -m edgeloc.drivers.atrv_base PORT --drive 0.3 0 --seconds 17``
+   (it releases the brake, drives, then stops and brakes). Measure the true distance
+   ``D`` with a tape. The probe's last lines print ``travelled`` (odometry metres) and
+   the raw distance counter ``d``; set ``distance_conversion = Δd / D``, i.e.
+   new = old × travelled ÷ D.
+2. *Angle*: spin in place exactly 360° (``--drive 0 30 --seconds 12``, then nudge to the
+   floor mark; several full turns average out the error). Set ``angle_conversion =
+   Δb / (2π · turns)`` from the bearing counter ``b``, i.e. new = old × turned ÷ 360°.
+   Skid steering slips more on carpet than on tiles: calibrate on the floor you run on,
+   and put the values in ``[base]`` of ``/etc/edgeloc/edgeloc.toml``.
 
 Velocity commands
 -----------------
@@ -430,7 +432,9 @@ class AtrvBase:
     both axes, a status request, sonar on if configured, a zero-velocity command, and the
     brake *set* unless ``release_brake``). :meth:`poll` never blocks and never raises for
     a vanished or silent port: it reconnects under bounded exponential back-off, re-sends
-    the start-up sequence, and counts what happened in :attr:`counters`. See the module
+    the start-up sequence, and counts what happened in :attr:`counters`. (The start-up
+    packets go out :data:`INIT_GAP` apart, so the one poll that reconnects takes about
+    30 ms: Player found the controller loses commands sent back to back.) See the module
     docstring for the watchdog and the stop-and-brake on close.
 
     :raises DeviceUnavailable: the port cannot be opened (from the constructor).
@@ -531,7 +535,10 @@ class AtrvBase:
             left = deadline - self._clock()
             if left <= 0:
                 self.counters.timeouts += 1
-                raise DeviceTimeout(self.device, f"no report within {timeout:.2f} s")
+                cause = f"no report within {timeout:.2f} s"
+                if self.last_error is not None:
+                    cause += f" (last problem: {self.last_error.cause})"
+                raise DeviceTimeout(self.device, cause)
             try:
                 if self._link.is_open:
                     self._buf += self._link.read_some(min(left, 0.05))
