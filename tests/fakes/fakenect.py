@@ -1,0 +1,111 @@
+"""Run the real ``freenect`` binding under libfreenect's fakenect playback, from pytest.
+
+* :func:`missing` names what is absent (gcc, fakenect library, the binding), for a skip.
+* :func:`compile_shim` builds ``fakenect_shim.c`` (Debian 0.5.3 fakenect lacks
+  ``freenect_camera_to_world``, which libfreenect_sync needs) into a directory.
+* :func:`run_python` runs code in a subprocess with ``LD_LIBRARY_PATH`` (fakenect first),
+  ``LD_PRELOAD`` (the shim) and ``FAKENECT_PATH`` (the recording) set.
+* :func:`real_frames` loads the real Kinect frames of ``shared/data/kinect``.
+
+Recordings themselves are written with :func:`edgeloc.drivers.kinect_recording.write_recording`.
+"""
+
+from __future__ import annotations
+
+import glob
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SHIM_SOURCE = Path(__file__).with_name("fakenect_shim.c")
+REPO = Path(__file__).resolve().parents[2]
+DATA_CANDIDATES = (
+    os.environ.get("EDGELOC_KINECT_DATA", ""),
+    str(REPO.parent / "shared" / "data" / "kinect"),
+)
+
+
+def fakenect_dir() -> Path | None:
+    """The directory holding fakenect's replacement ``libfreenect.so`` (Debian layout)."""
+    for lib in sorted(glob.glob("/usr/lib/*/fakenect/libfreenect.so*")):
+        return Path(lib).parent
+    return None
+
+
+def missing() -> str | None:
+    """Why the fakenect tests cannot run here, or None if everything is present."""
+    if shutil.which("gcc") is None:
+        return "gcc not found (needed to build the freenect_camera_to_world shim)"
+    if fakenect_dir() is None:
+        return "fakenect library not found (apt-get install libfreenect-bin)"
+    if importlib.util.find_spec("freenect") is None:
+        return "Python binding 'freenect' not installed (pip install freenect)"
+    return None
+
+
+def compile_shim(directory: Path) -> Path:
+    """Build the preload shim into ``directory``; returns the .so path."""
+    out = directory / "libfakenect_shim.so"
+    subprocess.run(
+        ["gcc", "-shared", "-fPIC", "-O2", "-o", str(out), str(SHIM_SOURCE)],
+        check=True,
+        capture_output=True,
+    )
+    return out
+
+
+def fakenect_env(recording: Path, shim: Path) -> dict[str, str]:
+    """The environment that swaps libfreenect for fakenect playing ``recording``."""
+    lib = fakenect_dir()
+    assert lib is not None, missing()
+    env = dict(os.environ)
+    env["LD_LIBRARY_PATH"] = os.pathsep.join(filter(None, [str(lib), env.get("LD_LIBRARY_PATH")]))
+    env["LD_PRELOAD"] = " ".join(filter(None, [str(shim), env.get("LD_PRELOAD")]))
+    env["FAKENECT_PATH"] = str(recording)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    return env
+
+
+def run_python(
+    code: str, recording: Path, shim: Path, *args: str, timeout: float = 30.0
+) -> subprocess.CompletedProcess[str]:
+    """Run ``python -c code args…`` under fakenect; the caller checks returncode/stdout."""
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
+        env=fakenect_env(recording, shim),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+@dataclass(frozen=True)
+class RealFrame:
+    name: str
+    rgb: np.ndarray  # (480, 640, 3) uint8
+    depth: np.ndarray  # (480, 640) uint16 raw 11-bit
+
+
+def real_frames() -> list[RealFrame]:
+    """The real Kinect v1 frames (block1, block2, ceiling), or [] if the data is absent."""
+    for candidate in DATA_CANDIDATES:
+        files = sorted(Path(candidate).glob("*.npz")) if candidate else []
+        if files:
+            break
+    else:
+        return []
+    out = []
+    for f in files:
+        with np.load(f) as z:
+            depth_key, rgb_key = ("depth", "rgb") if "depth" in z.files else ("arr_0", "arr_1")
+            out.append(
+                RealFrame(f.stem, z[rgb_key].astype(np.uint8), z[depth_key].astype(np.uint16))
+            )
+    return out
