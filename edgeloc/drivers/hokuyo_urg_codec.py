@@ -220,7 +220,7 @@ def value_count(first_step: int, last_step: int, cluster: int) -> int:
 def ranges_from_raw(raw: NDArray[np.uint32]) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
     """Device millimetres → (metres with NaN for error codes, codes with -1 for valid)."""
     bad = raw < MIN_VALID_MM
-    ranges = raw.astype(np.float32) * np.float32(0.001)
+    ranges = raw.astype(np.float32) / np.float32(1000.0)  # correctly rounded mm → m
     ranges[bad] = np.nan
     codes = np.where(bad, raw, -1).astype(np.int8)
     return ranges, codes
