@@ -473,15 +473,17 @@ def test_driver_survives_arbitrary_input(chunks):
     good = rflex.encode_system_report(rflex.SystemReport(0, 5, 0, 0, 0, 1)) + (
         rflex.encode_system_report(rflex.SystemReport(1, 7, 0, 0, 0, 1))
     )
-    port = ScriptedPort([*chunks, good])
+    # a bogus start marker in the garbage may hold bytes until its LENGTH or the longest
+    # possible packet has arrived; the filler guarantees that
+    port = ScriptedPort([*chunks, good, bytes(rflex.MAX_STUFFED_BODY + 8), good])
     base = AtrvBase(BaseParams(port="/dev/fake"), clock=clock, sleep=clock.sleep,
                     serial_factory=lambda *a, **k: port)  # fmt: skip
     try:
         messages: list[object] = []
-        for _ in range(len(chunks) + 3):
+        for _ in range(len(chunks) + 5):
             clock.sleep(0.01)
             messages += base.poll()
-        # whatever came before, the good pair at the end is decoded once garbage is flushed
-        assert base.counters.frames >= 2 or base.counters.dropped_bytes > 0
+        # whatever came before, the stream resynchronises: the last pair is decoded
+        assert any(isinstance(m, Odometry) for m in messages)
     finally:
         base.close()
