@@ -781,15 +781,25 @@ def upward_camera(x: float, y: float, yaw: float, camera_z: float = 0.70) -> np.
 
 
 def bench_render(n: int = 50, *, seed: int = 0) -> float:
-    """Mean milliseconds per RGB + depth frame over ``n`` frames of a moving robot."""
+    """CPU milliseconds per RGB + depth frame (one thread) over ``n`` frames of a moving robot.
+
+    Poses wander over +-1 m around the demo scene's code, so some frames have the light in
+    view and some do not; every frame has motion blur. CPU time rather than wall time, so
+    other processes on the machine do not inflate it.
+    """
+    threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    renderer = CameraRenderer(demo_scene(), CameraModel(), seed=seed)
-    rng = np.random.default_rng(seed)
-    poses = [
-        upward_camera(*rng.uniform(-0.3, 0.3, 2), rng.uniform(-math.pi, math.pi)) for _ in range(n)
-    ]
-    renderer.render(poses[0], linear_velocity=0.4, angular_velocity=0.3)  # warm-up
-    t0 = time.perf_counter()
-    for pose in poses:
-        renderer.render(pose, linear_velocity=0.4, angular_velocity=0.3)
-    return (time.perf_counter() - t0) / n * 1e3
+    try:
+        renderer = CameraRenderer(demo_scene(), CameraModel(), seed=seed)
+        rng = np.random.default_rng(seed)
+        poses = [
+            upward_camera(*rng.uniform(-1.0, 1.0, 2), rng.uniform(-math.pi, math.pi))
+            for _ in range(n)
+        ]
+        renderer.render(poses[0], linear_velocity=0.4, angular_velocity=0.3)  # warm-up
+        t0 = time.process_time()
+        for pose in poses:
+            renderer.render(pose, linear_velocity=0.4, angular_velocity=0.3)
+        return (time.process_time() - t0) / n * 1e3
+    finally:
+        cv2.setNumThreads(threads)

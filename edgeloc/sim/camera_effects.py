@@ -39,16 +39,16 @@ class SensorEffects:
     psf_sigma_px: float = 0.6  # lens + demosaic softness at best focus
     focus_distance_m: float = 2.0  # fixed-focus lens
     defocus_px_per_dioptre: float = 1.2  # extra blur sigma per |1/z - 1/z_focus|
-    vignetting_power: float = 2.0  # V = cos(theta)^power, 0.64 in the corners
+    vignetting_power: float = 4.0  # V = cos(theta)^4, natural vignetting: 0.43 in the corners
     # exposure: normal_exposure_s is what the AE picks for a plain ceiling at ambient 1
     target_level: float = 0.2  # mean linear signal the auto-exposure aims for
     normal_exposure_s: float = 0.010
     min_exposure_s: float = 0.0002
     max_gain: float = 4.0
     # glare from lights shining into the aperture (fractions of the light's excess radiance)
-    glare_near: float = 0.05  # sigma glare_near_px: bloom around the light
-    glare_near_px: float = 14.0
-    glare_far: float = 0.02  # sigma glare_far_px: veiling haze across the frame
+    glare_near: float = 0.08  # sigma glare_near_px: bloom around the light
+    glare_near_px: float = 24.0
+    glare_far: float = 0.03  # sigma glare_far_px: veiling haze across the frame
     glare_far_px: float = 110.0
     # sensor
     full_well_e: float = 900.0  # electrons at full scale and gain 1 (shot noise)
@@ -57,9 +57,9 @@ class SensorEffects:
     channel_gain: tuple[float, float, float] = (1.085, 1.0, 0.974)  # R, G, B tint of the ceiling
     jpeg_quality: int | None = None  # None: the raw Bayer stream (freenect VIDEO_RGB)
     # depth (raw disparity counts)
-    depth_noise_coarse: float = 0.55  # spatially correlated (~8 px blobs, the 9x9 matcher)
-    depth_noise_fine: float = 0.25
-    depth_coarse_cell_px: int = 8
+    depth_noise_coarse: float = 0.78  # spatially correlated (~10 px blobs: the 9x9 matcher)
+    depth_noise_fine: float = 0.12
+    depth_coarse_cell_px: tuple[int, int] = (10, 10)  # blob size along x, y
     invalid_stripe_px: int = 8  # right edge of the depth image never has data
     projector_baseline_m: float = 0.075  # shadows left of depth steps
     light_hole_brightness: float = 8.0  # lights brighter than this blind the IR camera
@@ -229,12 +229,15 @@ class DepthQuantiser:
         return out
 
 
-def coarse_noise(rng: np.random.Generator, height: int, width: int, cell_px: int) -> F32:
-    """Spatially correlated unit-std noise: normals on a coarse grid, bilinearly upsampled."""
-    gh, gw = height // cell_px + 2, width // cell_px + 2
+def coarse_noise(
+    rng: np.random.Generator, height: int, width: int, cell_px: tuple[int, int]
+) -> F32:
+    """Spatially correlated unit-std noise: normals on a coarse grid (cell x, y), upsampled."""
+    cx, cy = cell_px
+    gh, gw = height // cy + 2, width // cx + 2
     grid = rng.standard_normal((gh, gw), dtype=np.float32)
-    up = cv2.resize(grid, (gw * cell_px, gh * cell_px), interpolation=cv2.INTER_LINEAR)
-    oy, ox = int(rng.integers(0, cell_px)), int(rng.integers(0, cell_px))
+    up = cv2.resize(grid, (gw * cx, gh * cy), interpolation=cv2.INTER_LINEAR)
+    oy, ox = int(rng.integers(0, cy)), int(rng.integers(0, cx))
     # bilinear interpolation of unit normals has std ~0.67 between knots; restore 1
     return up[oy : oy + height, ox : ox + width] * np.float32(1.0 / 0.67)
 
@@ -255,3 +258,51 @@ def shadow_mask(depth_m: F32, fx: float, baseline_m: float, threshold_m: float =
     # erode = min over [u, u + width] (anchor at the kernel's left end)
     nearest_right = cv2.erode(finite, kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
     return (finite - nearest_right) > threshold_m
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def frame_statistics(rgb: NDArray[np.uint8], depth_raw: NDArray[np.uint16]) -> dict[str, float]:
+    """Figures to compare a frame with a real Kinect frame (``docs/sim-camera.md``).
+
+    Depth: share of no-data pixels overall and left of the right-edge stripe, the stripe
+    width, the residual of a cubic surface fitted to the raw values (noise plus
+    quantisation, counts) and the share of equal horizontal / vertical neighbours (the
+    Kinect's noise comes in blobs). Colour: grey mean and std, the std of the detail
+    above a 2 px Gaussian (texture plus sensor noise), and the radial brightness profile
+    (ten rings from the centre to the corner, relative to the centre).
+    """
+    d = depth_raw.astype(np.float64)
+    h, w = d.shape
+    valid = depth_raw < RAW_NO_DATA
+    stripe = 0
+    while stripe < w and not valid[:, w - 1 - stripe].any():
+        stripe += 1
+    vv, uu = np.mgrid[0:h, 0:w]
+    u, v, z = uu[valid] / w, vv[valid] / h, d[valid]
+    basis = np.column_stack(
+        [np.ones_like(u), u, v, u * u, u * v, v * v, u**3, v**3, u * u * v, u * v * v]
+    )
+    coef, *_ = np.linalg.lstsq(basis, z, rcond=None)
+    residual = z - basis @ coef
+    both_x = valid[:, 1:] & valid[:, :-1]
+    both_y = valid[1:] & valid[:-1]
+    grey = rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+    detail = grey - cv2.GaussianBlur(grey, (0, 0), 2.0)
+    radius = np.hypot(uu - (w - 1) / 2, vv - (h - 1) / 2) / math.hypot((w - 1) / 2, (h - 1) / 2)
+    rings = [float(grey[(radius >= r) & (radius < r + 0.1)].mean()) for r in np.arange(0, 1, 0.1)]
+    stats = {
+        "depth_invalid_share": float(1.0 - valid.mean()),
+        "depth_invalid_share_left_of_stripe": float(1.0 - valid[:, : w - stripe].mean()),
+        "depth_stripe_px": float(stripe),
+        "depth_residual_std_counts": float(residual.std()),
+        "depth_equal_neighbours_x": float((np.diff(d, axis=1)[both_x] == 0).mean()),
+        "depth_equal_neighbours_y": float((np.diff(d, axis=0)[both_y] == 0).mean()),
+        "grey_mean": float(grey.mean()),
+        "grey_std": float(grey.std()),
+        "grey_detail_std": float(detail.std()),
+    }
+    for i, ring in enumerate(rings):
+        stats[f"radial_{i}"] = ring / rings[0]
+    return stats
