@@ -246,6 +246,7 @@ def test_sync_none_is_reported_and_retried_with_backoff(device):
         with pytest.raises(DeviceUnavailable, match="returned None"):
             wait_for_error(kinect)
         assert kinect.poll() == []  # backing off, quietly
+        wait_for(kinect._stopping.stopped.is_set)
         clock.t += 0.3
         s.depth, s.rgb = script(1).depth, script(1).rgb  # the device appears
         s.depth_timestamps, s.rgb_timestamps = [PERIOD], [PERIOD + 5]
@@ -351,16 +352,18 @@ def test_stall_is_detected_by_deadline_and_capture_restarts(device):
             kinect.poll()
         assert kinect.poll() == []  # backoff 0.25 s
         assert kinect.stats.restarts == 0
+        wait_for(kinect._stopping.stopped.is_set)  # the stop helper is a real thread
         clock.t += 0.3
         kinect.poll()
         assert kinect.stats.restarts == 1
-        assert kinect.stats.leaked_threads == 1  # the stuck sync call cannot be woken
+        assert kinect.stats.leaked_threads == 2  # both readers stuck in calls nothing wakes
         frames = drain(kinect, 2)  # the fake replays after sync_stop, like a replugged device
         assert [f.sequence for f in frames] == [0, 1]
         # second stall: the frames in between reset the backoff to its first delay
         clock.t += 0.6
         with pytest.raises(DeviceTimeout):
             kinect.poll()
+        wait_for(kinect._stopping.stopped.is_set)
         clock.t += 0.2
         assert kinect.poll() == [] and kinect.stats.restarts == 1
         clock.t += 0.1
@@ -380,18 +383,43 @@ def test_start_without_any_frame_times_out(device):
         clock.t += 2.1
         with pytest.raises(DeviceTimeout, match="within 2 s of starting"):
             kinect.poll()
+        wait_for(kinect._stopping.stopped.is_set)
         clock.t += 0.25
         kinect.poll()
         assert kinect.stats.restarts == 1
         clock.t += 2.1
         with pytest.raises(DeviceTimeout):
             kinect.poll()
+        wait_for(kinect._stopping.stopped.is_set)
         clock.t += 0.3  # no frame came in between: the delay doubled to 0.5 s
         assert kinect.poll() == [] and kinect.stats.restarts == 1
         clock.t += 0.25
         kinect.poll()
         assert kinect.stats.restarts == 2
     finally:
+        kinect.close()
+
+
+def test_thread_capture_reports_a_wedged_library_instead_of_restarting(device, monkeypatch):
+    device(script(n=1))
+    release = __import__("threading").Event()
+    monkeypatch.setattr(fake, "sync_stop", lambda: release.wait(5.0))  # hangs, as it can
+    clock = FakeClock()
+    kinect = Kinect(settings(), CAMERA, clock=clock)
+    try:
+        assert len(drain(kinect, 1)) == 1
+        clock.t += 0.6
+        t0 = time.monotonic()
+        with pytest.raises(DeviceTimeout):
+            kinect.poll()
+        clock.t += 0.3
+        with pytest.raises(Disconnected, match="wedged"):
+            kinect.poll()
+        assert time.monotonic() - t0 < 0.5  # poll() never waited for the stuck sync_stop
+        assert kinect.stats.restarts == 0
+    finally:
+        release.set()
+        fake.release()
         kinect.close()
 
 

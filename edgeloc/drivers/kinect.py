@@ -141,7 +141,7 @@ class TiltState:
         return cls(accel, raw.tilt_angle / 2.0, raw.tilt_status, received)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KinectFrame:
     """One RGB image with its depth, paired by device timestamp. Arrays are read-only copies.
 
@@ -469,7 +469,7 @@ def capture_loop(
     emit: Callable[[KinectFrame], None],
     should_stop: Callable[[], bool],
     clock: Clock = time.monotonic,
-    first_sequence: int = 0,
+    threads: list[threading.Thread] | None = None,
 ) -> None:
     """Read, copy, pair and convert frames until ``should_stop()``; raise Unavailable on None.
 
@@ -510,8 +510,10 @@ def capture_loop(
     ]
     for t in readers:
         t.start()
+    if threads is not None:
+        threads.extend(readers)
     pairer = FramePairer(job.pair_tolerance_ticks)
-    sequence = first_sequence
+    sequence = 0
     tilt: TiltState | None = None
     next_tilt = clock()
     try:
@@ -555,7 +557,7 @@ def capture_loop(
     finally:
         readers_stop.set()
         for t in readers:  # a live stream returns within a frame; a stalled one never does
-            t.join(0.2)
+            t.join(0.05)
 
 
 @dataclass
@@ -565,16 +567,26 @@ class _Event:
 
 
 class _ThreadWorker:
-    """Capture in a daemon thread of this process."""
+    """Capture in daemon threads of this process (``capture = "thread"``).
+
+    Stopping never blocks the caller: a helper thread joins the capture thread and then
+    calls ``sync_stop()`` (which joins libfreenect_sync's own thread and can hang if that is
+    wedged in the USB stack). ``stopped`` is set when both are done; readers stuck in a sync
+    call that will never return are counted in ``leaked``.
+    """
 
     def __init__(self, binding: Binding, job: CaptureJob, clock: Clock, queue_frames: int):
         self._frames: deque[KinectFrame] = deque(maxlen=queue_frames)
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.stopped = threading.Event()
         self._event: _Event | None = None
         self._binding = binding
+        self._readers: list[threading.Thread] = []
         self.dropped = 0
         self.unpaired = 0
+        self.leaked = 0
+        self.cpu_s = 0.0
         self._thread = threading.Thread(
             target=self._run, args=(job, clock), name="kinect-capture", daemon=True
         )
@@ -588,14 +600,11 @@ class _ThreadWorker:
 
     def _run(self, job: CaptureJob, clock: Clock) -> None:
         try:
-            capture_loop(self._binding, job, self._emit, self._stop.is_set, clock)
+            capture_loop(self._binding, job, self._emit, self._stop.is_set, clock, self._readers)
         except Unavailable as exc:
             self._event = _Event("unavailable", str(exc))
         except Exception as exc:  # the worker reports, the driver decides
             self._event = _Event("error", f"{type(exc).__name__}: {exc}")
-        finally:
-            with contextlib.suppress(Exception):
-                self._binding.module.sync_stop()
 
     def collect(self) -> tuple[list[KinectFrame], _Event | None]:
         with self._lock:
@@ -606,15 +615,19 @@ class _ThreadWorker:
             event = _Event("exited", "capture thread ended")
         return frames, event
 
-    def stop(self, timeout: float = 0.5) -> bool:
-        """Ask the loop to end; False if the thread is stuck inside a sync call (leaked)."""
-        self._stop.set()
-        self._thread.join(timeout)
-        return not self._thread.is_alive()
+    def stop(self, timeout: float = 1.0) -> bool:
+        """Start stopping; wait up to ``timeout`` for it. True when fully stopped."""
+        if not self._stop.is_set():
+            self._stop.set()
+            threading.Thread(target=self._finish, name="kinect-stop", daemon=True).start()
+        return self.stopped.wait(timeout)
 
-    @property
-    def cpu_s(self) -> float:
-        return 0.0
+    def _finish(self) -> None:
+        self._thread.join()  # the capture thread only waits with timeouts: it ends
+        with contextlib.suppress(Exception):
+            self._binding.module.sync_stop()
+        self.leaked = sum(t.is_alive() for t in self._readers)
+        self.stopped.set()
 
 
 def _slot_layout() -> tuple[tuple[str, Any, tuple[int, ...], int], ...]:
@@ -857,6 +870,7 @@ class Kinect:
         self._backoff = Backoff(settings.restart_backoff_s, settings.restart_backoff_max_s)
         self._restart_at = 0.0
         self._last_tilt: TiltState | None = None
+        self._stopping: _ThreadWorker | None = None
         self._cpu_before = 0.0
         self._binding = load_binding(settings.binding, self.name)
         try:
@@ -882,26 +896,20 @@ class Kinect:
     # -- lifecycle
 
     def _start(self, now: float) -> None:
-        if self.settings.capture == "process":
-            self._worker = _ProcessWorker(
-                self._job, self.settings.slots, self.settings.queue_frames
-            )
+        s = self.settings
+        if s.capture == "process":
+            self._worker = _ProcessWorker(self._job, s.slots, s.queue_frames)
         else:
-            self._worker = _ThreadWorker(
-                self._binding, self._job, self._clock, self.settings.queue_frames
-            )
-        self._deadline = now + self.settings.start_timeout_s
+            self._worker = _ThreadWorker(self._binding, self._job, self._clock, s.queue_frames)
+        self._deadline = now + s.start_timeout_s
 
-    def _stop_worker(self, timeout: float = 1.0) -> None:
+    def _stop_worker(self, timeout: float) -> None:
         worker, self._worker = self._worker, None
         if worker is None:
             return
-        if not worker.stop(timeout):
-            # Stuck in a sync call that nothing can wake: leave it (daemon) and reset
-            # libfreenect_sync so the next start opens the device afresh.
-            self.stats.leaked_threads += 1
-            with contextlib.suppress(Exception):
-                self._binding.module.sync_stop()
+        if isinstance(worker, _ThreadWorker):
+            self._stopping = worker
+        worker.stop(timeout)
         self._account(worker)
 
     def _account(self, worker: _ThreadWorker | _ProcessWorker) -> None:
@@ -909,12 +917,26 @@ class Kinect:
         worker.dropped = 0
         self.stats.worker_cpu_s = self._cpu_before + worker.cpu_s
 
+    def _previous_stopped(self) -> bool:
+        """Thread capture: may a new worker start (the old one finished sync_stop)?"""
+        old = self._stopping
+        if old is None:
+            return True
+        if not old.stopped.is_set():
+            return False
+        self.stats.leaked_threads += old.leaked
+        self._stopping = None
+        return True
+
     def close(self) -> None:
         """Stop capture; idempotent."""
         if getattr(self, "_closed", True):
             return
         self._closed = True
-        self._stop_worker()
+        self._stop_worker(timeout=1.0)
+        if self._stopping is not None:
+            self._stopping.stopped.wait(1.0)
+            self._previous_stopped()
 
     def __enter__(self) -> Kinect:
         return self
@@ -939,6 +961,14 @@ class Kinect:
         if self._worker is None:
             if now < self._restart_at:
                 return []
+            if not self._previous_stopped():
+                delay = self._backoff.next()
+                self._restart_at = now + delay
+                raise Disconnected(
+                    self.name,
+                    "libfreenect_sync did not stop (library thread wedged); capture = "
+                    "process recovers from this by killing the capture process",
+                )
             self.stats.restarts += 1
             log.info("%s: restarting capture (restart %d)", self.name, self.stats.restarts)
             self._start(now)
@@ -977,7 +1007,7 @@ class Kinect:
         self.stats.errors.append(str(error))
         del self.stats.errors[:-20]
         worker = self._worker
-        self._stop_worker(timeout=0.05)  # it failed: no point waiting for a clean exit
+        self._stop_worker(timeout=0.0)  # never wait in poll(): a process is killed at once
         if worker is not None:
             self._cpu_before += worker.cpu_s
         delay = self._backoff.next()
