@@ -542,3 +542,74 @@ def bench_decode(repeats: int = 2000) -> float:
     for _ in range(repeats):
         decode(frame)
     return (time.process_time() - start) / repeats * 1e6
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m edgeloc.drivers.hokuyo_urg PORT``: start the sensor, one line per scan."""
+    import argparse
+    import sys
+
+    import numpy as np
+
+    from edgeloc.errors import EdgelocError
+
+    parser = argparse.ArgumentParser(
+        prog="python -m edgeloc.drivers.hokuyo_urg",
+        description="Probe a Hokuyo URG-04LX: identify it, stream, print one line per scan.",
+    )
+    parser.add_argument("port", help="tty or pyserial URL, e.g. /dev/ttyACM0 or the pts "
+                        "`edgeloc emulate hokuyo` prints")  # fmt: skip
+    parser.add_argument("--scans", type=int, default=0, help="stop after N scans (0 = Ctrl-C)")
+    parser.add_argument("--cluster", type=int, default=1)
+    parser.add_argument("--skip", type=int, default=0)
+    parser.add_argument("--first-step", type=int, default=44)
+    parser.add_argument("--last-step", type=int, default=725)
+    args = parser.parse_args(argv)
+    out = sys.stdout
+    params = UrgParams(
+        port=args.port,
+        cluster=args.cluster,
+        skip=args.skip,
+        first_step=args.first_step,
+        last_step=args.last_step,
+    )
+    count = 0
+    started = time.monotonic()
+    try:
+        with HokuyoUrg(params) as urg:
+            info = urg.info
+            assert info is not None
+            out.write(
+                f"{info.model} serial {info.serial} firmware {info.version.get('FIRM', '?')}"
+                f"{' (booted in SCIP 1.1, switched to 2.0)' if info.scip1_boot else ''}; "
+                f"clock offset {urg.clock_offset:.3f} s\n"
+            )
+            started = time.monotonic()
+            while not args.scans or count < args.scans:
+                scan = urg.read(2.0)
+                count += 1
+                valid = scan.valid
+                ahead = int(np.argmin(np.abs(scan.angles)))
+                nearest = float(np.nanmin(scan.ranges)) if valid.any() else math.nan
+                c = urg.counters
+                out.write(
+                    f"{count:6d}  t={scan.device_time_ms:>9d} ms  {int(valid.sum()):3d}/"
+                    f"{len(scan.raw)} valid  nearest {nearest:6.3f} m  ahead "
+                    f"{scan.ranges[ahead]:6.3f} m  codes {sorted(set(scan.codes[~valid].tolist()))}"
+                    f"  dropped {c.dropped_bytes} sum-errors {c.checksum_errors} "
+                    f"reconnects {c.reconnects}\n"
+                )
+                out.flush()
+    except KeyboardInterrupt:
+        pass
+    except EdgelocError as exc:
+        sys.stderr.write(f"hokuyo probe: error: {exc}\n")
+        return 1
+    elapsed = time.monotonic() - started
+    if count:
+        out.write(f"{count} scans in {elapsed:.2f} s = {count / elapsed:.2f} scans/s\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

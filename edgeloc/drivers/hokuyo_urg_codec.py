@@ -196,6 +196,8 @@ def decode_values(chars: bytes | NDArray[np.uint8], width: int) -> NDArray[np.ui
     if six.size and six.max() > 63:
         raise FrameError(DEVICE, "data character outside the SCIP alphabet")
     groups = six.reshape(-1, width).astype(np.uint32)
+    if width == 3:  # the hot path: one MD scan
+        return (groups[:, 0] << 12) | (groups[:, 1] << 6) | groups[:, 2]
     out = groups[:, 0].copy()
     for i in range(1, width):
         out <<= np.uint32(6)
@@ -398,23 +400,17 @@ def _hunt(buf: bytes | bytearray, fault: Fault = Fault.GARBAGE) -> tuple[int, No
     return (m.start() if m else len(buf)), None, fault
 
 
-def _line_bounds(arr: NDArray[np.uint8]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Start index and LF index of every line of an LF-terminated payload."""
-    lf = np.flatnonzero(arr == LF)
-    starts = np.empty_like(lf)
-    starts[0] = 0
-    starts[1:] = lf[:-1] + 1
-    return starts, lf
+def _sum_of(body: bytes) -> int:
+    return (sum(body) & 0x3F) + 0x30
 
 
-def _sums_ok(
-    arr: NDArray[np.uint8], starts: NDArray[np.intp], lf: NDArray[np.intp]
-) -> NDArray[np.bool_]:
-    """Per line: does the char before the LF equal the sum of the chars before it?"""
-    line_total = np.add.reduceat(arr, starts, dtype=np.int64)  # body + sum char + LF
-    sum_char = arr[lf - 1].astype(np.int64)
-    body = line_total - sum_char - LF
-    return ((body & 0x3F) + 0x30) == sum_char
+def _int4(chars: bytes) -> int:
+    return (
+        ((chars[0] - 0x30) << 18)
+        | ((chars[1] - 0x30) << 12)
+        | ((chars[2] - 0x30) << 6)
+        | (chars[3] - 0x30)
+    )
 
 
 def _decode_scan(echo: bytes, payload: bytes) -> Scan:
@@ -429,25 +425,33 @@ def _decode_scan(echo: bytes, payload: bytes) -> Scan:
     first_n, last_n, cluster_n = int(first), int(last), max(int(cluster), 1)
     command = name.decode("ascii")
     width = _WIDTH[command]
-    arr = np.frombuffer(payload, dtype=np.uint8)
-    starts, lf = _line_bounds(arr)
-    lengths = lf - starts
-    if lengths[0] != 5 or (lengths[1:] < 2).any() or (lengths[1:] > DATA_LINE_CHARS + 1).any():
+    if first_n > last_n:
         raise _Dropped(Fault.MALFORMED)
-    if not _sums_ok(arr, starts, lf).all():
+    chars = value_count(first_n, last_n, cluster_n) * width
+    full, rest = divmod(chars, DATA_LINE_CHARS)
+    # the layout is fixed: timestamp line, `full` 64-char lines, one shorter line
+    if len(payload) != 6 + chars + 2 * (full + (rest > 0)):
+        raise _Dropped(Fault.MALFORMED)
+    arr = np.frombuffer(payload, dtype=np.uint8)
+    if payload[5] != LF or _sum_of(payload[:4]) != payload[4]:
+        raise _Dropped(Fault.CHECKSUM if payload[5] == LF else Fault.MALFORMED)
+    block = arr[6 : 6 + full * (DATA_LINE_CHARS + 2)].reshape(full, DATA_LINE_CHARS + 2)
+    tail = arr[6 + full * (DATA_LINE_CHARS + 2) :]
+    if (block[:, -1] != LF).any() or (rest and tail[-1] != LF):
+        raise _Dropped(Fault.MALFORMED)
+    sums = block[:, :DATA_LINE_CHARS].sum(axis=1, dtype=np.int64)
+    if (((sums & 0x3F) + 0x30) != block[:, DATA_LINE_CHARS]).any() or (
+        rest and _sum_of(tail[:rest].tobytes()) != tail[rest]
+    ):
         raise _Dropped(Fault.CHECKSUM)
-    keep = np.ones(arr.size, dtype=bool)
-    keep[lf] = False
-    keep[lf - 1] = False
-    keep[: lf[0] + 1] = False  # the timestamp line
-    chars = arr[keep]
+    data = np.concatenate((block[:, :DATA_LINE_CHARS].ravel(), tail[:rest]))
     try:
-        timestamp = int(decode_values(arr[:4], 4)[0])
-        raw = decode_values(chars, width)
+        raw = decode_values(data, width)
     except FrameError:
         raise _Dropped(Fault.MALFORMED) from None
-    if raw.size != value_count(first_n, last_n, cluster_n) or first_n > last_n:
+    if not all(0x30 <= c <= 0x6F for c in payload[:4]):
         raise _Dropped(Fault.MALFORMED)
+    timestamp = _int4(payload[:4])
     ranges, codes = ranges_from_raw(raw)
     for a in (raw, ranges, codes):
         a.flags.writeable = False

@@ -163,7 +163,9 @@ class UrgEmulator(DeviceEmulator):
     def clock_ms(self, t: float) -> int:
         """The 24-bit sensor clock at time ``t``."""
         zero = self._clock_zero if self._clock_zero is not None else self._on(t)
-        return (self._clock_offset_ms + math.floor((t - zero) * 1000.0)) % codec.TIMESTAMP_MODULUS
+        return (
+            self._clock_offset_ms + math.floor((t - zero) * 1000.0 + 1e-6)
+        ) % codec.TIMESTAMP_MODULUS
 
     def _cycle_start(self, k: int) -> float:
         return self._on(0.0) + k * SCAN_PERIOD_S
