@@ -95,7 +95,7 @@ def test_large_clean_image_is_decoded_and_refined():
 def test_unrefinable_code_keeps_decoder_corners():
     f, _ = one_code(3)
     grey = cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY)
-    text, corners = qr.decode_zxing(grey)[0]
+    text, corners, _ = qr.decode_zxing(grey)[0]
     flat = np.full_like(grey, 128)
     r = qr.refine_corners(flat, corners)
     assert not r.ok

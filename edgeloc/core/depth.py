@@ -13,6 +13,7 @@ plausible range (non-positive or beyond ``MAX_RANGE_M``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -130,11 +131,30 @@ class CameraModel:
         )
 
     def depth_metres(self, depth: ArrayLike) -> NDArray[np.float32]:
-        """Raw 11-bit (uint16) or already-metric (float) depth → metres, NaN = no reading."""
+        """Delivered depth → metres, NaN = no reading: raw 11-bit (uint16, or millimetres
+        when ``registered``) or already-metric float."""
         d = np.asarray(depth)
         if np.issubdtype(d.dtype, np.floating):
             return np.where(d > 0, d, np.nan).astype(np.float32, copy=False)
-        return self.disparity.to_metres(d)
+        if self.registered:
+            return np.where(d > 0, d.astype(np.float32) * np.float32(0.001), np.nan).astype(
+                np.float32
+            )
+        return _metres_table(self.disparity)[np.minimum(d, RAW_NO_DATA)]
+
+    def depth_is_registered(self, depth: ArrayLike) -> bool:
+        """Whether ``depth`` is in RGB pixels: raw 11-bit is not (unless ``registered``);
+        float metres are (the Kinect driver registers them by default)."""
+        d = np.asarray(depth)
+        return bool(self.registered or np.issubdtype(d.dtype, np.floating))
+
+
+@lru_cache(maxsize=8)
+def _metres_table(model: DisparityModel) -> NDArray[np.float32]:
+    """Every raw value's metres (2048 entries): a look-up is cheaper than ``tan`` per pixel."""
+    table = model.to_metres(np.arange(RAW_NO_DATA + 1))
+    table.setflags(write=False)
+    return table
 
 
 @dataclass(frozen=True)
@@ -161,24 +181,34 @@ class Box:
 
 
 def depth_points(
-    depth_m: NDArray[np.float32], camera: CameraModel, rgb_box: Box, stride: int = 1
+    depth: ArrayLike,
+    camera: CameraModel,
+    rgb_box: Box,
+    *,
+    registered: bool | None = None,
+    stride: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid depth readings that land in ``rgb_box`` of the RGB image, as RGB-frame points.
 
-    Returns ``(points (N, 3) in the RGB optical frame, their RGB pixels (N, 2))``. For raw
-    (unregistered) depth, the box is mapped into the depth image at the box's range
-    (parallax ``fx * baseline / z``, a few px), widened by the parallax spread over the
-    ranges found, back-projected, shifted into the RGB frame and re-projected.
+    ``depth`` is the frame as delivered (see :meth:`CameraModel.depth_metres`); only the
+    window needed is converted. Returns ``(points (N, 3) in the RGB optical frame, their
+    RGB pixels (N, 2))``. Unregistered depth: the box is mapped into the depth image over
+    the whole 0.4-10 m range of parallax (``fx * baseline / z``, a few px), back-projected,
+    shifted into the RGB frame and re-projected.
     """
-    h, w = depth_m.shape
-    if camera.registered:
-        sub = depth_m[rgb_box.y0 : rgb_box.y1 : stride, rgb_box.x0 : rgb_box.x1 : stride]
+    d = np.asarray(depth)
+    h, w = d.shape
+    if registered is None:
+        registered = camera.depth_is_registered(d)
+    if registered:
+        sub = camera.depth_metres(
+            d[rgb_box.y0 : rgb_box.y1 : stride, rgb_box.x0 : rgb_box.x1 : stride]
+        )
         vs, us = np.nonzero(np.isfinite(sub))
         z = sub[vs, us].astype(np.float64)
         uv = np.stack([us * stride + rgb_box.x0, vs * stride + rgb_box.y0], -1).astype(np.float64)
         return camera.rgb.rays(uv) * z[:, None], uv
     t = np.asarray(camera.depth_to_rgb, dtype=np.float64)
-    # Where the RGB box lands in the depth image depends on range: bound it over 0.4-10 m.
     corners = np.array(
         [
             [rgb_box.x0, rgb_box.y0],
@@ -194,7 +224,7 @@ def depth_points(
     dbox = Box.around(np.vstack([near, far]), 1.0, w, h)
     if dbox.empty:
         return np.zeros((0, 3)), np.zeros((0, 2))
-    sub = depth_m[dbox.y0 : dbox.y1 : stride, dbox.x0 : dbox.x1 : stride]
+    sub = camera.depth_metres(d[dbox.y0 : dbox.y1 : stride, dbox.x0 : dbox.x1 : stride])
     vs, us = np.nonzero(np.isfinite(sub))
     z = sub[vs, us].astype(np.float64)
     duv = np.stack([us * stride + dbox.x0, vs * stride + dbox.y0], -1).astype(np.float64)
@@ -210,23 +240,29 @@ def depth_points(
 
 
 def register_to_rgb(
-    depth_m: NDArray[np.float32], camera: CameraModel, rgb_box: Box | None = None
+    depth: ArrayLike,
+    camera: CameraModel,
+    rgb_box: Box | None = None,
+    *,
+    registered: bool | None = None,
 ) -> NDArray[np.float32]:
     """Depth (metres, RGB-frame z) resampled onto the RGB pixel grid of ``rgb_box``.
 
     Each depth reading is re-projected into the RGB image and written to its nearest
     pixel; where several land on one pixel the nearest surface wins (z-buffer); pixels
     nothing lands on are NaN (as OpenNI's registered cloud). ``rgb_box`` defaults to
-    the whole 640x480 frame. Already-registered depth is returned cropped.
+    the whole frame. Already-registered depth is returned cropped (in metres).
     """
+    d = np.asarray(depth)
     if rgb_box is None:
-        h, w = depth_m.shape
+        h, w = d.shape
         rgb_box = Box(0, 0, w, h)
+    if registered is None:
+        registered = camera.depth_is_registered(d)
+    if registered:
+        return camera.depth_metres(d[rgb_box.y0 : rgb_box.y1, rgb_box.x0 : rgb_box.x1])
     out = np.full((rgb_box.y1 - rgb_box.y0, rgb_box.x1 - rgb_box.x0), np.nan, dtype=np.float32)
-    if camera.registered:
-        out[:] = depth_m[rgb_box.y0 : rgb_box.y1, rgb_box.x0 : rgb_box.x1]
-        return out
-    pts, uv = depth_points(depth_m, camera, rgb_box)
+    pts, uv = depth_points(d, camera, rgb_box, registered=False)
     if len(pts) == 0:
         return out
     iu = np.rint(uv[:, 0]).astype(np.int64) - rgb_box.x0

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from edgeloc.core.landmark import QR_MODULES
 
-SYMBOL_CORNERS = np.array([[0.0, 0.0], [21.0, 0.0], [21.0, 21.0], [0.0, 21.0]])
 MAX_DECODE_SIDE_PX = 1280  # larger images are shrunk before decoding (corners scaled back)
 
 
@@ -44,6 +44,7 @@ class Detection:
     corner_sigma_px: float = math.nan  # RMS of the edge fit, px; NaN if not refined
     refined: bool = False
     decoder_corners: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 2)))
+    modules: int = QR_MODULES  # symbol width in modules: 21 (version 1), 25 (version 2)
 
     @property
     def centre(self) -> NDArray[np.float64]:
@@ -77,8 +78,18 @@ def zxing_available() -> bool:
     return True
 
 
-def decode_zxing(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64]]]:
-    """zxing-cpp on a grey image: ``[(text, corners TL TR BR BL in pixel centres)]``."""
+Decoded = tuple[str, NDArray[np.float64], int]  # text, corners (pixel centres), modules
+
+
+def _modules_of(version: object, text: str) -> int:
+    try:
+        return 17 + 4 * int(str(version))
+    except ValueError:
+        return 25 if len(text) == 34 else QR_MODULES
+
+
+def decode_zxing(grey: NDArray[np.uint8]) -> list[Decoded]:
+    """zxing-cpp on a grey image: ``[(text, corners TL TR BR BL, modules)]``."""
     import zxingcpp
 
     out = []
@@ -92,11 +103,11 @@ def decode_zxing(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64]
         pts = (p.top_left, p.top_right, p.bottom_right, p.bottom_left)
         # zxing reports pixel-edge coordinates; shift to pixel centres.
         corners = np.array([[q.x, q.y] for q in pts], dtype=np.float64) - 0.5
-        out.append((b.text, corners))
+        out.append((b.text, corners, _modules_of(b.extra.get("Version", ""), b.text)))
     return out
 
 
-def decode_opencv(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64]]]:
+def decode_opencv(grey: NDArray[np.uint8]) -> list[Decoded]:
     """OpenCV's QRCodeDetector (fallback only; slower and shorter range than zxing)."""
     import cv2
 
@@ -104,7 +115,7 @@ def decode_opencv(grey: NDArray[np.uint8]) -> list[tuple[str, NDArray[np.float64
     if not ok or points is None:
         return []
     return [
-        (t, np.asarray(p, dtype=np.float64).reshape(4, 2))
+        (t, np.asarray(p, dtype=np.float64).reshape(4, 2), _modules_of("", t))
         for t, p in zip(texts, points, strict=True)
         if t
     ]
@@ -122,42 +133,67 @@ def decoder(backend: str = "auto"):
 # --------------------------------------------------------------------------- corner refinement
 
 
-def _finder_edge_model() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Edge points of the three finder patterns in module coordinates (0…21).
+def symbol_corners(n: int) -> NDArray[np.float64]:
+    """The outer corners TL, TR, BR, BL of an n x n symbol in module coordinates."""
+    return np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]], dtype=np.float64)
+
+
+# Finder pattern (7x7): dark ring, light ring, dark 3x3 core. Each entry: edge offset from
+# the pattern's origin, its extent along the edge, and the sign of the step along +normal.
+_FINDER_EDGES = (
+    (0, 0, 7, -1),
+    (1, 1, 6, 1),
+    (2, 2, 5, -1),
+    (5, 2, 5, 1),
+    (6, 1, 6, -1),
+    (7, 0, 7, 1),
+)
+# Alignment pattern (5x5, versions >= 2): only its inner edges have known neighbours.
+_ALIGN_EDGES = ((1, 1, 4, 1), (2, 2, 3, -1), (3, 2, 3, 1), (4, 1, 4, -1))
+
+
+@lru_cache(maxsize=4)
+def edge_model(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Edge points of the finder (and alignment) patterns in module coordinates (0…n).
 
     Returns (points (N, 2), normals (N, 2), axis (N,) 0 = line x = c / 1 = line y = c,
     c (N,), polarity (N,): sign of the intensity step along +normal).
     """
-    # offset of the edge from the finder origin, its extent, and dark→light (+1) or not
-    edges = ((0, 0, 7, -1), (1, 1, 6, 1), (2, 2, 5, -1), (5, 2, 5, 1), (6, 1, 6, -1), (7, 0, 7, 1))
+    groups = [
+        ((0.0, 0.0), _FINDER_EDGES),
+        ((n - 7.0, 0.0), _FINDER_EDGES),
+        ((0.0, n - 7.0), _FINDER_EDGES),
+    ]
+    if n >= 25:  # version >= 2: the bottom-right alignment pattern, 5x5 at n-9 ... n-4
+        groups.append(((n - 9.0, n - 9.0), _ALIGN_EDGES))
     pts, nrm, axis, value, pol = [], [], [], [], []
-    for ox, oy in ((0.0, 0.0), (14.0, 0.0), (0.0, 14.0)):
+    for (ox, oy), edges in groups:
         for e, lo, hi, s in edges:
             along = np.arange(lo + 0.5, hi, 1.0)
             for a in (0, 1):
                 if a == 0:  # vertical line x = ox + e
                     p = np.column_stack([np.full_like(along, ox + e), oy + along])
-                    n = (1.0, 0.0)
-                    c = ox + e
+                    nv, c = (1.0, 0.0), ox + e
                 else:  # horizontal line y = oy + e
                     p = np.column_stack([ox + along, np.full_like(along, oy + e)])
-                    n = (0.0, 1.0)
-                    c = oy + e
+                    nv, c = (0.0, 1.0), oy + e
                 pts.append(p)
-                nrm.append(np.tile(n, (len(p), 1)))
+                nrm.append(np.tile(nv, (len(p), 1)))
                 axis.append(np.full(len(p), a))
                 value.append(np.full(len(p), c))
                 pol.append(np.full(len(p), s))
-    return (
+    out = (
         np.vstack(pts),
         np.vstack(nrm),
         np.concatenate(axis),
         np.concatenate(value),
         np.concatenate(pol).astype(np.float64),
     )
+    for arr in out:
+        arr.setflags(write=False)
+    return out
 
 
-_EDGE_POINTS, _EDGE_NORMALS, _EDGE_AXIS, _EDGE_VALUE, _EDGE_POLARITY = _finder_edge_model()
 _PROFILE_HALF = 0.7  # modules either side of the predicted edge
 
 
@@ -166,12 +202,12 @@ def _apply_h(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return q[..., :2] / q[..., 2:3]
 
 
-def homography_from_corners(corners: NDArray[np.float64]) -> np.ndarray:
-    """Module coordinates (0…21) → image pixels, from the four corners."""
+def homography_from_corners(corners: NDArray[np.float64], n: int = QR_MODULES) -> np.ndarray:
+    """Module coordinates (0…n) → image pixels, from the four corners."""
     import cv2
 
     return cv2.getPerspectiveTransform(
-        SYMBOL_CORNERS.astype(np.float32), np.asarray(corners, dtype=np.float32)
+        symbol_corners(n).astype(np.float32), np.asarray(corners, dtype=np.float32)
     ).astype(np.float64)
 
 
@@ -184,14 +220,18 @@ class Refinement:
 
 
 def refine_corners(
-    grey: NDArray[np.uint8], corners: NDArray[np.float64], passes: int = 1
+    grey: NDArray[np.uint8],
+    corners: NDArray[np.float64],
+    modules: int = QR_MODULES,
+    passes: int = 1,
 ) -> Refinement:
     """Sub-pixel corners from the finder-pattern edges (see the module docstring)."""
     import cv2
 
-    h = homography_from_corners(corners)
+    pts0, normals, axis, value, polarity = edge_model(modules)
+    h = homography_from_corners(corners, modules)
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
-    module_px = side / QR_MODULES
+    module_px = side / modules
     k = int(np.clip(math.ceil(2 * _PROFILE_HALF * module_px / 0.3), 15, 41))
     s = np.linspace(-_PROFILE_HALF, _PROFILE_HALF, k)
     mid = 0.5 * (s[1:] + s[:-1])
@@ -207,8 +247,8 @@ def refine_corners(
     img = grey[y0:y1, x0:x1].astype(np.float32)
     quality, sigma, ok = 0.0, math.nan, False
     for _ in range(passes):
-        samples = _EDGE_POINTS[:, None, :] + s[None, :, None] * _EDGE_NORMALS[:, None, :]
-        uv = _apply_h(h, samples.reshape(-1, 2)).reshape(len(_EDGE_POINTS), k, 2)
+        samples = pts0[:, None, :] + s[None, :, None] * normals[:, None, :]
+        uv = _apply_h(h, samples.reshape(-1, 2)).reshape(len(pts0), k, 2)
         prof = cv2.remap(
             img,
             np.ascontiguousarray(uv[..., 0] - x0, dtype=np.float32),
@@ -216,7 +256,7 @@ def refine_corners(
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         ).astype(np.float64)
-        grad = np.diff(prof, axis=1) * _EDGE_POLARITY[:, None]
+        grad = np.diff(prof, axis=1) * polarity[:, None]
         contrast = float(np.median(prof.max(axis=1) - prof.min(axis=1)))
         if contrast < 8.0:
             return Refinement(corners, math.nan, 0.0, False)
@@ -226,9 +266,9 @@ def refine_corners(
         good = (mass > 0.4 * contrast) & (np.abs(offset) < _PROFILE_HALF - 0.15)
         if good.sum() < 40:
             return Refinement(corners, math.nan, 0.0, False)
-        found_mod = _EDGE_POINTS[good] + offset[good, None] * _EDGE_NORMALS[good]
+        found_mod = pts0[good] + offset[good, None] * normals[good]
         found_px = _apply_h(h, found_mod)
-        fitted = _fit_inverse_homography(found_px, _EDGE_AXIS[good], _EDGE_VALUE[good])
+        fitted = _fit_inverse_homography(found_px, axis[good], value[good])
         if fitted is None:
             return Refinement(corners, math.nan, 0.0, False)
         g, resid_mod = fitted
@@ -237,7 +277,7 @@ def refine_corners(
         quality = float(min(1.0, contrast / 128.0) * good.mean())
         sigma = float(np.sqrt(np.mean(resid_mod**2)) * module_px)
         ok = True
-    new = _apply_h(h, SYMBOL_CORNERS)
+    new = _apply_h(h, symbol_corners(modules))
     if np.max(np.linalg.norm(new - corners, axis=1)) > 1.5 * module_px + 1.0:
         return Refinement(corners, math.nan, quality, False)
     return Refinement(new, sigma, quality, ok)
@@ -298,7 +338,7 @@ def _as_grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
     raise ValueError(f"expected a grey or BGR image, got shape {image.shape}")
 
 
-def _decode_any_size(grey: NDArray[np.uint8], decode) -> list[tuple[str, NDArray[np.float64]]]:
+def _decode_any_size(grey: NDArray[np.uint8], decode) -> list[Decoded]:
     side = max(grey.shape)
     if side <= MAX_DECODE_SIDE_PX:
         return decode(grey)
@@ -307,18 +347,23 @@ def _decode_any_size(grey: NDArray[np.uint8], decode) -> list[tuple[str, NDArray
     f = math.ceil(side / MAX_DECODE_SIDE_PX)
     small = cv2.resize(grey, (grey.shape[1] // f, grey.shape[0] // f), interpolation=cv2.INTER_AREA)
     # small pixel centre j covers big pixels f*j ... f*j + f-1: centre f*j + (f-1)/2
-    return [(t, c * f + (f - 1) / 2.0) for t, c in decode(small)]
+    return [(t, c * f + (f - 1) / 2.0, n) for t, c, n in decode(small)]
 
 
 def make_detection(
-    grey: NDArray[np.uint8], text: str, corners: NDArray[np.float64], refine: bool = True
+    grey: NDArray[np.uint8],
+    text: str,
+    corners: NDArray[np.float64],
+    modules: int = QR_MODULES,
+    refine: bool = True,
 ) -> Detection:
+    """A :class:`Detection` from decoder output, with refined corners when they fit."""
     if refine:
-        r = refine_corners(grey, corners)
+        r = refine_corners(grey, corners, modules)
         if r.ok:
-            return Detection(text, r.corners, r.quality, r.sigma_px, True, corners)
-        return Detection(text, corners, r.quality, math.nan, False, corners)
-    return Detection(text, corners, 0.0, math.nan, False, corners)
+            return Detection(text, r.corners, r.quality, r.sigma_px, True, corners, modules)
+        return Detection(text, corners, r.quality, math.nan, False, corners, modules)
+    return Detection(text, corners, 0.0, math.nan, False, corners, modules)
 
 
 def detect(
@@ -331,7 +376,7 @@ def detect(
     """
     grey = _as_grey(image)
     found = _decode_any_size(grey, decoder(backend))
-    return _unique([make_detection(grey, t, c, refine) for t, c in found])
+    return _unique([make_detection(grey, t, c, n, refine) for t, c, n in found])
 
 
 def _unique(dets: list[Detection]) -> list[Detection]:
@@ -399,12 +444,12 @@ class Tracker:
     def update(self, image: NDArray[np.uint8]) -> list[Detection]:
         grey = _as_grey(image)
         h, w = grey.shape
-        raw: list[tuple[str, NDArray[np.float64]]] = []
+        raw: list[Decoded] = []
         lost = False
         for t in self._tracks:
             got = self._decode_roi(grey, t.corners, w, h)
             self.roi_decodes += 1
-            if not any(text == t.payload for text, _ in got):
+            if not any(d[0] == t.payload for d in got):
                 lost = True
             raw.extend(got)
         self._frames_since_full += 1
@@ -412,13 +457,13 @@ class Tracker:
             raw.extend(_decode_any_size(grey, self._decode))
             self._frames_since_full = 0
             self.full_frames += 1
-        dets = _unique([make_detection(grey, t, c, self.refine) for t, c in raw])
+        dets = _unique([make_detection(grey, t, c, n, self.refine) for t, c, n in raw])
         self._update_tracks(dets)
         return dets
 
     def _decode_roi(
         self, grey: NDArray[np.uint8], corners: NDArray[np.float64], w: int, h: int
-    ) -> list[tuple[str, NDArray[np.float64]]]:
+    ) -> list[Decoded]:
         side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
         pad = self.margin * side + self.slack_px
         lo = np.floor(corners.min(axis=0) - pad).astype(int)
@@ -429,7 +474,7 @@ class Tracker:
             return []
         crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
         offset = np.array([x0, y0], dtype=np.float64)
-        return [(t, c + offset) for t, c in self._decode(crop)]
+        return [(t, c + offset, n) for t, c, n in self._decode(crop)]
 
     def _update_tracks(self, dets: list[Detection]) -> None:
         kept: list[_Track] = []

@@ -25,13 +25,12 @@ import numpy as np
 
 from edgeloc.core.depth import CameraModel, Pinhole
 from edgeloc.core.geometry import matrix_from_rpy, se3
-from edgeloc.core.landmark import QR_MODULES, encode_payload, qr_modules
+from edgeloc.core.landmark import encode_payload, qr_modules
 
 KINECT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "kinect"
 QUIET = 4
 TEXTURE_PX_PER_MODULE = 8
 SUPERSAMPLE = 4
-SYMBOL_CORNERS_MODULES = np.array([[-10.5, -10.5], [10.5, -10.5], [10.5, 10.5], [-10.5, 10.5]])
 
 
 def kinect_frame(name: str = "ceiling") -> tuple[np.ndarray, np.ndarray]:
@@ -47,6 +46,11 @@ class PlacedCode:
     payload: str
     T_camera_landmark: np.ndarray
     size_m: float = 0.21
+    site_key: bytes | None = None
+
+    @property
+    def modules(self) -> np.ndarray:
+        return qr_modules(self.payload, self.site_key)
 
 
 @dataclass(frozen=True)
@@ -77,21 +81,18 @@ def camera_pose_looking_up(
     return se3(r, (offset_xy[0], offset_xy[1], distance))
 
 
-def _texture(payload: str) -> np.ndarray:
-    modules = qr_modules(payload)
-    n = QR_MODULES + 2 * QUIET
-    grid = np.zeros((n, n), dtype=bool)
-    grid[QUIET : QUIET + QR_MODULES, QUIET : QUIET + QR_MODULES] = modules
+def _texture(modules: np.ndarray) -> np.ndarray:
+    grid = np.pad(modules, QUIET)
     return np.kron(np.where(grid, 0.0, 1.0), np.ones((TEXTURE_PX_PER_MODULE,) * 2)).astype(
         np.float32
     )
 
 
-def _texture_from_landmark(size_m: float) -> np.ndarray:
+def _texture_from_landmark(size_m: float, n: int) -> np.ndarray:
     """Landmark-plane (x, y, 1) in metres → texture pixel coordinates (pixel centres)."""
-    m = size_m / QR_MODULES
+    m = size_m / n
     s = TEXTURE_PX_PER_MODULE
-    off = (10.5 + QUIET) * s - 0.5
+    off = (n / 2 + QUIET) * s - 0.5
     return np.array([[s / m, 0.0, off], [0.0, s / m, off], [0.0, 0.0, 1.0]])
 
 
@@ -103,8 +104,9 @@ def landmark_to_image(code: PlacedCode, camera: CameraModel) -> np.ndarray:
 
 def code_corners(code: PlacedCode, camera: CameraModel) -> np.ndarray:
     h = landmark_to_image(code, camera)
-    m = code.size_m / QR_MODULES
-    p = np.column_stack([SYMBOL_CORNERS_MODULES * m, np.ones(4)]) @ h.T
+    half = code.size_m / 2
+    unit = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    p = np.column_stack([unit * half, np.ones(4)]) @ h.T
     return p[:, :2] / p[:, 2:]
 
 
@@ -132,7 +134,9 @@ def render(
     for code in codes:
         corners = code_corners(code, camera)
         corners_all.append(corners)
-        quiet_corners = corners + (corners - corners.mean(axis=0)) * (2 * QUIET / QR_MODULES)
+        modules = code.modules
+        n = modules.shape[0]
+        quiet_corners = corners + (corners - corners.mean(axis=0)) * (2 * QUIET / n)
         x0, y0 = np.floor(quiet_corners.min(axis=0)).astype(int) - 3
         x1, y1 = np.ceil(quiet_corners.max(axis=0)).astype(int) + 4
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
@@ -146,10 +150,10 @@ def render(
         hom = (
             to_super
             @ landmark_to_image(code, camera)
-            @ np.linalg.inv(_texture_from_landmark(code.size_m))
+            @ np.linalg.inv(_texture_from_landmark(code.size_m, n))
         )
         size = ((x1 - x0) * s, (y1 - y0) * s)
-        tex = _texture(code.payload)
+        tex = _texture(modules)
         warped = cv2.warpPerspective(tex, hom, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
         alpha = cv2.warpPerspective(
             np.ones_like(tex), hom, size, flags=cv2.INTER_LINEAR, borderValue=0.0
@@ -210,3 +214,82 @@ def three_code_frame(seed: int = 3) -> SyntheticFrame:
         for i in range(3)
     ]
     return render(codes, seed=seed)
+
+
+# --------------------------------------------------------------------------- simulator frames
+
+CAMERA_XYZ = (0.0, 0.0, 0.70)  # the [robot] defaults: camera 0.70 m up, optical z up
+CAMERA_RPY_DEG = (0.0, 0.0, 90.0)
+
+
+def base_to_camera() -> np.ndarray:
+    from edgeloc.core.geometry import se3_from_xyz_rpy
+
+    return se3_from_xyz_rpy(CAMERA_XYZ, np.radians(CAMERA_RPY_DEG))
+
+
+@dataclass(frozen=True)
+class SimShot:
+    rgb: np.ndarray
+    depth_raw: np.ndarray
+    payload: str
+    robot_pose: np.ndarray  # (x, y, yaw) truth
+    T_camera_landmark: np.ndarray  # truth
+    corners: np.ndarray | None  # projected truth, None if not fully in view
+    light_in_view: bool
+
+
+def sim_renderers(light: bool = False, heights=(2.4, 2.5, 2.6, 2.7), code_yaw_deg: float = 36.0):
+    """One simulator renderer per ceiling height, each with one code at (1.0, 2.0)."""
+    from edgeloc.core.landmark import decode_payload
+    from edgeloc.sim.camera import (
+        CameraRenderer,
+        CeilingCode,
+        CeilingLight,
+        CeilingPlane,
+        CeilingScene,
+    )
+
+    out = []
+    for i, h in enumerate(heights):
+        payload = payload_at(1.0, 2.0, h, code_yaw_deg)
+        code = CeilingCode(decode_payload(payload).matrix(), 0.21, payload)
+        lights = [CeilingLight(1.55, 2.0, h - 0.01, (0.6, 0.6), 40.0)] if light else []
+        poly = np.array([[-5.0, -5.0], [8.0, -5.0], [8.0, 8.0], [-5.0, 8.0]])
+        scene = CeilingScene([CeilingPlane(poly, h)], lights, [code], texture_seed=i)
+        out.append((h, payload, CameraRenderer(scene, seed=100 + i)))
+    return out
+
+
+def sim_shots(n: int, seed: int = 0, light: bool = False, renderers=None):
+    """``n`` seeded frames of the code from robot poses that keep it fully in view."""
+    from edgeloc.core.geometry import se2_to_se3, se3_inverse
+    from edgeloc.core.landmark import decode_payload
+
+    rng = np.random.default_rng(seed)
+    renderers = renderers or sim_renderers(light)
+    t_bc = base_to_camera()
+    shots = []
+    for k in range(n):
+        _, payload, r = renderers[k % len(renderers)]
+        t_ml = decode_payload(payload).matrix()
+        pose = np.array(
+            [
+                1.0 + rng.uniform(-0.45, 0.45),
+                2.0 + rng.uniform(-0.35, 0.35),
+                rng.uniform(-np.pi, np.pi),
+            ]
+        )
+        if light:  # put the light (0.55 m from the code) into the view as well
+            pose[:2] = (1.3 + rng.uniform(-0.15, 0.15), 2.0 + rng.uniform(-0.2, 0.2))
+        t_mc = se2_to_se3(pose) @ t_bc
+        frame = r.render(t_mc)
+        t_cl = se3_inverse(t_mc) @ t_ml
+        info = [c for c in frame.info.codes if c.payload == payload]
+        corners = info[0].corners if info and info[0].fully_in_view else None
+        shots.append(
+            SimShot(
+                frame.rgb, frame.depth_raw, payload, pose, t_cl, corners, frame.info.light_in_view
+            )
+        )
+    return shots

@@ -1,0 +1,259 @@
+"""Landmark pose in the camera frame from its corners and depth, with checks and covariance.
+
+Two estimators of ``T_camera_landmark`` (landmark frame as in :mod:`edgeloc.core.landmark`:
+x along the printed arrow, y down the page, z into the ceiling):
+
+* :func:`paper_pose`: the paper's construction from the four corners' 3-D points. The
+  midpoint is the middle of the shortest segment between the two diagonals, the normal is
+  taken from three corners (TL, TR, BL), and x points from the midpoint to the midpoint of
+  the two "front" corners (TR, BR).
+* :func:`plane_pose` (ours): a robust plane fitted to all valid depth inside the code,
+  and the four (sub-pixel) corner rays intersected with it. The centre is the ray through
+  the image's diagonal intersection (projectively exact). The in-plane rotation is a
+  Procrustes fit of the printed square to the four plane points. Range comes from
+  hundreds of depth pixels, not four, and lateral position and heading come from the
+  corners. With no usable depth, :func:`pnp_pose` (OpenCV IPPE_SQUARE with the printed
+  size) stands in.
+
+:func:`check_geometry` rejects what cannot be a printed landmark. Reasons are in
+:class:`Reject`.
+
+Covariances are 6x6 over a left perturbation in the camera frame: position (m) then
+rotation vector (rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core.depth import Pinhole, Plane
+from edgeloc.core.geometry import se3
+
+
+class Reject(StrEnum):
+    """Why a detection did not become a robot fix (counted by the runtime)."""
+
+    PAYLOAD = "payload"  # not a valid landmark payload (malformed or forged)
+    NO_DEPTH = "no-depth"  # corner depth missing / too few depth points in the code
+    NOT_SQUARE = "not-square"  # corners do not form a square
+    WRONG_SIZE = "wrong-size"  # measured side differs from the printed size
+    FACING_AWAY = "facing-away"  # normal does not face the camera (mirrored / behind)
+    OBLIQUE = "oblique"  # viewed too obliquely to trust
+    RANGE = "range"  # implausible distance
+    RESIDUAL = "residual"  # robot z / roll / pitch implausible
+    DISAGREE = "disagree"  # disagrees with the other codes in the frame
+
+
+class PoseRejected(Exception):
+    """A detection failed a plausibility check (not an error: counted and reported)."""
+
+    def __init__(self, reason: Reject, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass(frozen=True, eq=False)
+class CameraLandmark:
+    """A landmark's pose in the RGB optical frame and how well it is known."""
+
+    T_camera_landmark: NDArray[np.float64]
+    covariance: NDArray[np.float64]  # 6x6, see module docstring
+    corners_3d: NDArray[np.float64]  # (4, 3) TL, TR, BR, BL in the camera frame
+    side_m: float
+    method: str  # "plane", "pnp" or "paper"
+
+    @property
+    def range_m(self) -> float:
+        return float(np.linalg.norm(self.T_camera_landmark[:3, 3]))
+
+
+@dataclass(frozen=True)
+class GeometryLimits:
+    printed_size_m: float = 0.21
+    size_tolerance: float = 0.15  # relative
+    square_tolerance: float = 0.06  # RMS corner residual / side
+    max_view_angle_deg: float = 70.0  # between the line of sight and the normal
+    min_range_m: float = 0.4
+    max_range_m: float = 6.0
+
+
+# --------------------------------------------------------------------------- paper
+
+
+def _closest_points(p1, d1, p2, d2) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of the lines p1 + s d1 and p2 + t d2."""
+    w = p1 - p2
+    a, b, c = d1 @ d1, d1 @ d2, d2 @ d2
+    d, e = d1 @ w, d2 @ w
+    den = a * c - b * b
+    if abs(den) < 1e-15:
+        return p1, p2
+    s = (b * e - c * d) / den
+    t = (a * e - b * d) / den
+    return p1 + s * d1, p2 + t * d2
+
+
+def paper_pose(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The paper's construction from the corners' 3-D points (TL, TR, BR, BL)."""
+    tl, tr, br, bl = np.asarray(points, dtype=np.float64)
+    q1, q2 = _closest_points(tl, br - tl, tr, bl - tr)
+    mid = 0.5 * (q1 + q2)
+    n = np.cross(tr - tl, bl - tl)
+    n /= np.linalg.norm(n)
+    x = 0.5 * (tr + br) - mid
+    x -= (x @ n) * n
+    x /= np.linalg.norm(x)
+    return se3(np.column_stack([x, np.cross(n, x), n]), mid)
+
+
+# --------------------------------------------------------------------------- ours
+
+
+def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
+    l1 = np.cross(np.append(c[0], 1.0), np.append(c[2], 1.0))
+    l2 = np.cross(np.append(c[1], 1.0), np.append(c[3], 1.0))
+    p = np.cross(l1, l2)
+    return p[:2] / p[2] if abs(p[2]) > 1e-12 else c.mean(axis=0)
+
+
+_UNIT_SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+
+
+def square_in_plane(
+    points: NDArray[np.float64], centre: NDArray[np.float64], normal: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float, float, float]:
+    """Fit the printed square to 4 points on a plane.
+
+    Returns ``(rotation with z = normal, side, rms residual, signed area)``; a negative
+    area means the corners run the wrong way round (the code's back faces the camera).
+    """
+    n = normal / np.linalg.norm(normal)
+    e1 = np.cross(n, [0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    q = np.column_stack([(points - centre) @ e1, (points - centre) @ e2])
+    m = _UNIT_SQUARE
+    theta = math.atan2(
+        float(np.sum(m[:, 0] * q[:, 1] - m[:, 1] * q[:, 0])),
+        float(np.sum(m[:, 0] * q[:, 0] + m[:, 1] * q[:, 1])),
+    )
+    c, s = math.cos(theta), math.sin(theta)
+    rot2 = np.array([[c, -s], [s, c]])
+    mr = m @ rot2.T
+    side = float(np.sum(mr * q) / np.sum(mr * mr))
+    rms = float(np.sqrt(np.mean(np.sum((q - side * mr) ** 2, axis=1))))
+    area = 0.5 * float(np.sum(q[:, 0] * np.roll(q[:, 1], -1) - np.roll(q[:, 0], -1) * q[:, 1]))
+    x = c * e1 + s * e2
+    y = -s * e1 + c * e2
+    return np.column_stack([x, y, n]), side, rms, area
+
+
+def plane_pose(
+    corners_px: NDArray[np.float64], plane: Plane, rgb: Pinhole
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float, float]:
+    """Corner rays on the depth plane → ``(T_camera_landmark, corners_3d, side, rms, area)``."""
+    corners_px = np.asarray(corners_px, dtype=np.float64)
+    pts = plane.intersect(rgb.rays(corners_px))
+    centre = plane.intersect(rgb.rays(_diagonal_intersection(corners_px)[None]))[0]
+    rot, side, rms, area = square_in_plane(pts, centre, plane.normal)
+    return se3(rot, centre), pts, side, rms, area
+
+
+def pnp_pose(
+    corners_px: NDArray[np.float64], rgb: Pinhole, size_m: float
+) -> NDArray[np.float64] | None:
+    """OpenCV IPPE_SQUARE on the corners with the printed size (no depth needed)."""
+    import cv2
+
+    # IPPE_SQUARE wants the corners as (-a, a), (a, a), (a, -a), (-a, -a): that is our
+    # TL, TR, BR, BL in a frame turned 180° about x (y and z flipped), undone below.
+    a = size_m / 2.0
+    obj = np.array([[-a, a, 0.0], [a, a, 0.0], [a, -a, 0.0], [-a, -a, 0.0]])
+    ok, rvec, tvec = cv2.solvePnP(
+        obj,
+        np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2),
+        rgb.matrix(),
+        None,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
+    if not ok:
+        return None
+    r, _ = cv2.Rodrigues(rvec)
+    return se3(r, tvec.ravel()) @ np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def check_geometry(
+    T_camera_landmark: NDArray[np.float64],
+    side_m: float,
+    square_rms_m: float,
+    area: float,
+    limits: GeometryLimits,
+) -> None:
+    """Raise :class:`PoseRejected` if this cannot be a printed landmark seen from the front."""
+    t = T_camera_landmark[:3, 3]
+    rng = float(np.linalg.norm(t))
+    if not (math.isfinite(rng) and limits.min_range_m <= rng <= limits.max_range_m):
+        raise PoseRejected(
+            Reject.RANGE, f"range {rng:.2f} m outside {limits.min_range_m}-{limits.max_range_m} m"
+        )
+    normal = T_camera_landmark[:3, 2]
+    cos_view = float(normal @ t) / rng  # landmark z points into the ceiling, away from us
+    if area <= 0 or cos_view <= 0:
+        raise PoseRejected(Reject.FACING_AWAY, "the code's printed face does not face the camera")
+    view = math.degrees(math.acos(min(1.0, cos_view)))
+    if view > limits.max_view_angle_deg:
+        raise PoseRejected(
+            Reject.OBLIQUE, f"seen {view:.0f}° off its normal (> {limits.max_view_angle_deg}°)"
+        )
+    if not side_m > 0 or square_rms_m / side_m > limits.square_tolerance:
+        raise PoseRejected(
+            Reject.NOT_SQUARE,
+            f"corner residual {square_rms_m * 1000:.1f} mm on a {side_m * 100:.1f} cm side",
+        )
+    rel = side_m / limits.printed_size_m - 1.0
+    if abs(rel) > limits.size_tolerance:
+        raise PoseRejected(
+            Reject.WRONG_SIZE,
+            f"side {side_m * 100:.1f} cm, printed {limits.printed_size_m * 100:.1f} cm "
+            f"({rel:+.0%})",
+        )
+
+
+# --------------------------------------------------------------------------- covariance
+
+
+def pose_covariance(
+    T_camera_landmark: NDArray[np.float64],
+    *,
+    range_sigma_m: float,
+    corner_sigma_px: float,
+    side_px: float,
+    tilt_sigma_rad: float,
+    focal_px: float,
+) -> NDArray[np.float64]:
+    """6x6 covariance from the range error (along the ray) and the corner residuals.
+
+    Lateral: the centre is the mean of four corners, ``σ = r σ_px / (2 f)``. In-plane
+    rotation: four corners at ``side/√2`` from the centre, ``σ = σ_px / (√2 side_px)``.
+    """
+    t = T_camera_landmark[:3, 3]
+    r = float(np.linalg.norm(t))
+    u = t / r
+    lateral = r * corner_sigma_px / (2.0 * focal_px)
+    pos = range_sigma_m**2 * np.outer(u, u) + lateral**2 * (np.eye(3) - np.outer(u, u))
+    yaw_sigma = corner_sigma_px / (math.sqrt(2.0) * max(side_px, 1.0))
+    rot_l = np.diag([tilt_sigma_rad**2, tilt_sigma_rad**2, yaw_sigma**2])
+    rmat = T_camera_landmark[:3, :3]
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = pos
+    cov[3:, 3:] = rmat @ rot_l @ rmat.T
+    return cov

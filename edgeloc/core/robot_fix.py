@@ -1,0 +1,229 @@
+"""Robot pose in the map from landmarks seen in one frame.
+
+The paper's temporary transform tree, walked as matrices::
+
+    T_map_base = T_map_landmark · (T_camera_landmark)⁻¹ · (T_base_camera)⁻¹
+
+``T_map_landmark`` comes from the payload, ``T_camera_landmark`` from
+:mod:`edgeloc.core.landmark_pose`, and ``T_base_camera`` from the configured camera
+mount. The planar part ``(x, y, yaw)`` is the fix. Its z, roll and pitch should be zero
+for a robot on a flat floor under a level ceiling code, so they are kept as residuals and
+checked (a mis-set camera mount or a wrongly coded landmark shows up there first).
+
+Several codes in one frame: each gives a fix with a 3x3 covariance (propagated from the
+camera-frame 6x6 through the composition with a numerical Jacobian). Codes that disagree
+with the others are rejected: with three or more, those far from the median; with two,
+both when they disagree, since there is no majority. The rest are fused by information
+weighting, with yaw averaged on the circle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core.geometry import (
+    angle_diff,
+    circular_mean,
+    information_weighted_mean,
+    rpy_from_matrix,
+    se2_compose,
+    se2_inverse,
+    se3_inverse,
+    se3_to_se2,
+)
+from edgeloc.core.landmark_pose import Reject
+
+
+@dataclass(frozen=True, eq=False)
+class LandmarkFix:
+    """The robot pose one landmark implies."""
+
+    payload: str
+    pose: NDArray[np.float64]  # (x, y, yaw) of base_link in the map
+    covariance: NDArray[np.float64]  # 3x3
+    z: float  # base_link height in the map (should be ~0)
+    roll: float
+    pitch: float
+    T_map_base: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class RobotFix:
+    """The frame's fused robot pose."""
+
+    pose: NDArray[np.float64]  # (x, y, yaw)
+    covariance: NDArray[np.float64]  # 3x3
+    payloads: tuple[str, ...]  # the codes it is built from
+    residual_z: float  # worst |z| of the codes used
+    residual_roll: float  # worst |roll|
+    residual_pitch: float  # worst |pitch|
+
+    @property
+    def x(self) -> float:
+        return float(self.pose[0])
+
+    @property
+    def y(self) -> float:
+        return float(self.pose[1])
+
+    @property
+    def yaw(self) -> float:
+        return float(self.pose[2])
+
+
+@dataclass(frozen=True)
+class FixLimits:
+    max_z_m: float = 0.3  # payload z is on a 0.1 m grid and ceilings are not exact
+    max_tilt_rad: float = math.radians(6.0)
+    agree_m: float = 0.25
+    agree_rad: float = math.radians(8.0)
+
+
+def _perturbed(t: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Left perturbation of a 4x4 pose by (δp, δθ) in its parent frame."""
+    import cv2
+
+    out = t.copy()
+    out[:3, 3] += delta[:3]
+    r, _ = cv2.Rodrigues(delta[3:].reshape(3, 1))
+    out[:3, :3] = r @ t[:3, :3]
+    return out
+
+
+def landmark_fix(
+    payload: str,
+    T_map_landmark: NDArray[np.float64],
+    T_camera_landmark: NDArray[np.float64],
+    covariance6: NDArray[np.float64],
+    T_base_camera: NDArray[np.float64],
+    *,
+    planar: bool = True,
+) -> LandmarkFix:
+    """One landmark → the base pose it implies, with its planar covariance.
+
+    ``planar=False`` is the paper's tree walked in full 6-DoF: the planar part of
+    ``T_map_landmark · T_camera_landmark⁻¹ · T_base_camera⁻¹``. Then an error δ in the
+    measured tilt of the code moves the robot by range × δ, about 3.3 cm per degree at
+    1.9 m, and the Kinect depth only gives the tilt to 1-3°. ``planar=True`` (ours) uses
+    that the robot stands level: the landmark's position in base_link and the heading of
+    its x axis in the floor plane (both well measured) give ``(x, y, yaw)`` directly.
+    Tilt then enters only to second order. The full 6-DoF composition still supplies
+    the z / roll / pitch residuals.
+    """
+    inv_bc = se3_inverse(T_base_camera)
+
+    def compose(t_cl: NDArray[np.float64]) -> NDArray[np.float64]:
+        if planar:
+            map_l = se3_to_se2(T_map_landmark)
+            base_l = se3_to_se2(T_base_camera @ t_cl)
+            return se2_compose(map_l, se2_inverse(base_l))
+        return se3_to_se2(T_map_landmark @ se3_inverse(t_cl) @ inv_bc)
+
+    t_mb = T_map_landmark @ se3_inverse(T_camera_landmark) @ inv_bc
+    pose = compose(T_camera_landmark)
+    eps = 1e-6
+    jac = np.zeros((3, 6))
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = eps
+        p = compose(_perturbed(T_camera_landmark, d))
+        diff = p - pose
+        diff[2] = float(angle_diff(p[2], pose[2]))
+        jac[:, i] = diff / eps
+    cov = jac @ covariance6 @ jac.T + np.diag([1e-8, 1e-8, 1e-8])
+    roll, pitch, _ = rpy_from_matrix(t_mb[:3, :3])
+    return LandmarkFix(payload, pose, cov, float(t_mb[2, 3]), roll, pitch, t_mb)
+
+
+def residual_problem(fix: LandmarkFix, limits: FixLimits) -> str | None:
+    """Why this fix's out-of-plane residuals are implausible, or None."""
+    if abs(fix.z) > limits.max_z_m:
+        return f"base z {fix.z:+.2f} m (limit ±{limits.max_z_m} m)"
+    if max(abs(fix.roll), abs(fix.pitch)) > limits.max_tilt_rad:
+        return (
+            f"base roll/pitch {math.degrees(fix.roll):+.1f}°/{math.degrees(fix.pitch):+.1f}° "
+            f"(limit ±{math.degrees(limits.max_tilt_rad):.1f}°)"
+        )
+    return None
+
+
+def split_outliers(
+    fixes: list[LandmarkFix], limits: FixLimits
+) -> tuple[list[LandmarkFix], list[LandmarkFix]]:
+    """(kept, rejected): drop the codes that disagree with the rest of the frame."""
+    if len(fixes) < 2:
+        return list(fixes), []
+    poses = np.array([f.pose for f in fixes])
+
+    def far(p: NDArray[np.float64], ref: NDArray[np.float64]) -> bool:
+        return bool(
+            np.hypot(p[0] - ref[0], p[1] - ref[1]) > limits.agree_m
+            or abs(float(angle_diff(p[2], ref[2]))) > limits.agree_rad
+        )
+
+    if len(fixes) == 2:
+        if far(poses[0], poses[1]):
+            return [], list(fixes)
+        return list(fixes), []
+    ref = np.array([np.median(poses[:, 0]), np.median(poses[:, 1]), _circular_median(poses[:, 2])])
+    kept = [f for f in fixes if not far(f.pose, ref)]
+    rejected = [f for f in fixes if far(f.pose, ref)]
+    return kept, rejected
+
+
+def _circular_median(angles: NDArray[np.float64]) -> float:
+    """The sample angle with the least summed absolute circular distance to the rest."""
+    d = np.abs(angle_diff(angles[:, None], angles[None, :])).sum(axis=1)
+    return float(angles[int(np.argmin(d))])
+
+
+def fuse(fixes: list[LandmarkFix]) -> RobotFix:
+    """Information-weighted mean of agreeing fixes (yaw on the circle)."""
+    if not fixes:
+        raise ValueError("fuse of no fixes")
+    if len(fixes) == 1:
+        pose, cov = fixes[0].pose.copy(), fixes[0].covariance.copy()
+    else:
+        pose, cov = information_weighted_mean(
+            np.array([f.pose for f in fixes]), np.array([f.covariance for f in fixes])
+        )
+    return RobotFix(
+        pose=pose,
+        covariance=cov,
+        payloads=tuple(f.payload for f in fixes),
+        residual_z=max(abs(f.z) for f in fixes),
+        residual_roll=max(abs(f.roll) for f in fixes),
+        residual_pitch=max(abs(f.pitch) for f in fixes),
+    )
+
+
+def plain_average(fixes: list[LandmarkFix]) -> RobotFix:
+    """The paper's averaging: unweighted mean of x, y and (circular) yaw."""
+    poses = np.array([f.pose for f in fixes])
+    pose = np.array([poses[:, 0].mean(), poses[:, 1].mean(), circular_mean(poses[:, 2])])
+    cov = np.mean([f.covariance for f in fixes], axis=0) / len(fixes)
+    return RobotFix(
+        pose=pose,
+        covariance=cov,
+        payloads=tuple(f.payload for f in fixes),
+        residual_z=max(abs(f.z) for f in fixes),
+        residual_roll=max(abs(f.roll) for f in fixes),
+        residual_pitch=max(abs(f.pitch) for f in fixes),
+    )
+
+
+__all__ = [
+    "FixLimits",
+    "LandmarkFix",
+    "Reject",
+    "RobotFix",
+    "fuse",
+    "landmark_fix",
+    "plain_average",
+    "residual_problem",
+    "split_outliers",
+]

@@ -1,0 +1,434 @@
+"""The per-frame vision pipeline: RGB + depth → landmark detections → robot fix.
+
+Pure and single-threaded: no clocks, no I/O (the runtime times the stages). Stateful only
+through the QR :class:`~edgeloc.core.qr.Tracker`; call :meth:`VisionPipeline.reset` when
+the stream restarts.
+
+``mode = "ours"`` (default):
+    grey → zxing-cpp (tracked ROIs, then the full frame when needed) → finder-edge
+    sub-pixel corners → robust plane on the depth inside the code, corner rays on it
+    (PnP with the printed size when the depth is missing) → plausibility checks →
+    per-code robot pose with covariance → outlier rejection → information-weighted
+    mean. Optional: when nothing decodes, one retry on the paper's thresholded image
+    (``light_fallback``).
+``mode = "paper"``:
+    the paper's pipeline for comparison: adaptive threshold → decode the full frame →
+    each corner's 3-D point from the registered cloud (nearest valid pixel within
+    ``nan_search_px``) → midpoint / normal / front-corner construction → plain average.
+    Payload validation and the plausibility checks apply in both modes, because a bad
+    code must never move the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core import qr
+from edgeloc.core.depth import Box, CameraModel, depth_points, fit_plane, paper_corner_points
+from edgeloc.core.depth import register_to_rgb as _register
+from edgeloc.core.landmark import LandmarkPose, decode_payload
+from edgeloc.core.landmark_pose import (
+    CameraLandmark,
+    GeometryLimits,
+    PoseRejected,
+    Reject,
+    check_geometry,
+    paper_pose,
+    plane_pose,
+    pnp_pose,
+    pose_covariance,
+    square_in_plane,
+)
+from edgeloc.core.robot_fix import (
+    FixLimits,
+    LandmarkFix,
+    RobotFix,
+    fuse,
+    landmark_fix,
+    plain_average,
+    residual_problem,
+    split_outliers,
+)
+from edgeloc.core.threshold import adaptive_threshold, to_grey
+from edgeloc.errors import LandmarkError
+from edgeloc.schema import Invalid, key, section
+
+
+@section("vision", "Ceiling-landmark vision: QR detection, depth, landmark and robot pose")
+@dataclass(frozen=True)
+class VisionParams:
+    mode: str = key(
+        "ours",
+        "ours = zxing on grey + tracking + sub-pixel corners + depth plane; "
+        "paper = the paper's threshold → decode → corner-depth lookup, for comparison",
+        choices=("ours", "paper"),
+    )
+    threshold_window: int = key(
+        5, "adaptive threshold half-window (paper: ±5 px)", unit="px", minimum=1
+    )
+    threshold_offset: float = key(
+        0.008,
+        "white if brighter than the local mean by this much (intensity 0…1; paper 0.008)",
+        minimum=0.0,
+    )
+    downscale: int = key(
+        1,
+        "decimate the grey image by this factor before decoding (1 = off; 2 halves the module "
+        "size, which loses codes beyond ~1.25 m)",
+        minimum=1,
+        maximum=4,
+    )
+    light_fallback: bool = key(
+        False,
+        "when nothing decodes, retry on the paper's thresholded image (harsh light); see the "
+        "issue note for the measured effect",
+    )
+    refine_corners: bool = key(True, "sub-pixel corners from the finder-pattern edges")
+    tracker: bool = key(True, "decode near the last positions first, full frame when needed")
+    tracker_margin: float = key(
+        0.5, "ROI margin around the last corners", unit="code sides", minimum=0.0
+    )
+    tracker_full_frame_every: int = key(
+        5, "also decode the full frame every N frames, to pick up new codes", minimum=1
+    )
+    depth_method: str = key(
+        "plane",
+        "plane = robust plane through the depth inside the code, corner rays intersected; "
+        "paper = each corner's own depth (nearest valid within nan_search_px)",
+        choices=("plane", "paper"),
+    )
+    nan_search_px: int = key(
+        10, "paper lookup: search radius for a valid depth pixel", unit="px", minimum=0
+    )
+    pnp_fallback: bool = key(
+        True, "no usable depth in the code: pose from the corners and the printed size (IPPE)"
+    )
+    min_depth_points: int = key(30, "fewest depth pixels for the plane fit", minimum=3)
+    plane_inlier_m: float = key(0.012, "plane fit inlier distance", unit="m", minimum=0.001)
+    code_size_m: float = key(
+        0.21, "printed symbol width (without quiet zone)", unit="m", minimum=0.01
+    )
+    size_tolerance: float = key(
+        0.15, "reject if the measured side differs by more (relative)", minimum=0.0
+    )
+    square_tolerance: float = key(
+        0.06,
+        "reject if the corners' RMS residual to a square exceeds this share of the side",
+        minimum=0.0,
+    )
+    max_view_angle_deg: float = key(70.0, "reject codes seen further off their normal", unit="deg")
+    min_range_m: float = key(0.4, "closest plausible code", unit="m", minimum=0.0)
+    max_range_m: float = key(6.0, "farthest plausible code", unit="m", minimum=0.0)
+    max_base_z_m: float = key(0.3, "reject fixes whose base_link height is off by more", unit="m")
+    max_base_tilt_deg: float = key(
+        6.0, "reject fixes whose base roll/pitch exceed this", unit="deg"
+    )
+    agree_m: float = key(0.25, "codes in one frame further apart than this disagree", unit="m")
+    agree_deg: float = key(
+        8.0, "codes in one frame whose headings differ more disagree", unit="deg"
+    )
+    corner_sigma_px: float = key(
+        0.15, "floor on the corner noise used for the covariance", unit="px", minimum=0.01
+    )
+    range_sigma_rel: float = key(
+        0.004,
+        "Kinect depth calibration error added to the range noise (share of range)",
+        minimum=0.0,
+    )
+
+    def check(self) -> None:
+        if self.min_range_m >= self.max_range_m:
+            raise Invalid("min_range_m", "must be below max_range_m")
+
+    def geometry_limits(self) -> GeometryLimits:
+        return GeometryLimits(
+            printed_size_m=self.code_size_m,
+            size_tolerance=self.size_tolerance,
+            square_tolerance=self.square_tolerance,
+            max_view_angle_deg=self.max_view_angle_deg,
+            min_range_m=self.min_range_m,
+            max_range_m=self.max_range_m,
+        )
+
+    def fix_limits(self) -> FixLimits:
+        return FixLimits(
+            max_z_m=self.max_base_z_m,
+            max_tilt_rad=math.radians(self.max_base_tilt_deg),
+            agree_m=self.agree_m,
+            agree_rad=math.radians(self.agree_deg),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """A landmark that passed every check and contributes to the fix."""
+
+    detection: qr.Detection
+    landmark: LandmarkPose  # from the payload: T_map_landmark = landmark.matrix()
+    camera: CameraLandmark  # T_camera_landmark and its covariance
+    fix: LandmarkFix  # the robot pose this landmark alone implies
+
+
+@dataclass(frozen=True)
+class Rejection:
+    payload: str
+    reason: Reject
+    detail: str
+
+
+@dataclass(frozen=True, eq=False)
+class VisionResult:
+    detections: tuple[qr.Detection, ...]
+    observations: tuple[Observation, ...]
+    fix: RobotFix | None
+    rejections: tuple[Rejection, ...]
+
+
+class VisionPipeline:
+    """``process(rgb, depth) -> VisionResult``; see the module docstring."""
+
+    def __init__(
+        self,
+        params: VisionParams,
+        camera: CameraModel,
+        T_base_camera: NDArray[np.float64],
+        *,
+        site_key: bytes | None = None,
+        backend: str = "auto",
+    ) -> None:
+        self.params = params
+        self.camera = camera
+        self.T_base_camera = np.asarray(T_base_camera, dtype=np.float64)
+        self.site_key = site_key
+        self._decode = qr.decoder(backend)
+        self._geometry = params.geometry_limits()
+        self._fix_limits = params.fix_limits()
+        self._tracker = (
+            qr.Tracker(
+                margin=params.tracker_margin,
+                full_frame_every=params.tracker_full_frame_every,
+                refine=params.refine_corners,
+                backend=backend,
+            )
+            if params.tracker and params.mode == "ours"
+            else None
+        )
+
+    def reset(self) -> None:
+        if self._tracker is not None:
+            self._tracker.reset()
+
+    # ------------------------------------------------------------------ stages
+
+    def detect(self, rgb: NDArray[np.uint8]) -> list[qr.Detection]:
+        """Stage 1: the codes in an RGB (R, G, B) or grey frame."""
+        grey = to_grey(rgb, "rgb")
+        p = self.params
+        if p.mode == "paper":
+            binary = adaptive_threshold(grey, p.threshold_window, p.threshold_offset)
+            return [
+                qr.make_detection(grey, t, c, n, refine=False) for t, c, n in self._decode(binary)
+            ]
+        if p.downscale > 1:
+            return self._detect_downscaled(grey)
+        dets = (
+            self._tracker.update(grey)
+            if self._tracker
+            else qr.detect(grey, refine=p.refine_corners)
+        )
+        if not dets and p.light_fallback:
+            binary = adaptive_threshold(grey, p.threshold_window, p.threshold_offset)
+            dets = [
+                qr.make_detection(grey, t, c, n, refine=p.refine_corners)
+                for t, c, n in self._decode(binary)
+            ]
+        return dets
+
+    def _detect_downscaled(self, grey: NDArray[np.uint8]) -> list[qr.Detection]:
+        from edgeloc.core.threshold import downscale
+
+        f = self.params.downscale
+        found = self._decode(downscale(grey, f))
+        return [
+            qr.make_detection(grey, t, c * f + (f - 1) / 2.0, n, refine=self.params.refine_corners)
+            for t, c, n in found
+        ]
+
+    def camera_pose(
+        self, det: qr.Detection, depth: NDArray | None, registered: bool | None = None
+    ) -> CameraLandmark:
+        """Stage 2: ``T_camera_landmark`` of one detection; raises :class:`PoseRejected`."""
+        if self.params.depth_method == "paper" or self.params.mode == "paper":
+            return self._paper_camera_pose(det, depth, registered)
+        return self._plane_camera_pose(det, depth, registered)
+
+    def _plane_camera_pose(
+        self, det: qr.Detection, depth: NDArray | None, registered: bool | None
+    ) -> CameraLandmark:
+        p, cam = self.params, self.camera
+        corners = det.corners
+        sigma_px = max(p.corner_sigma_px, det.corner_sigma_px if det.refined else 0.7)
+        plane = None
+        if depth is not None:
+            h, w = np.shape(depth)
+            # The whole sheet is flat: fit over the symbol and most of its quiet zone.
+            sheet = _shrink(corners, 1.0 + 6.0 / det.modules)
+            box = Box.around(sheet, 0.0, w, h)
+            pts, uv = depth_points(depth, cam, box, registered=registered)
+            inside = _inside_quad(uv, sheet)
+            pts = pts[inside]
+            if len(pts) >= p.min_depth_points:
+                z = float(np.median(pts[:, 2]))
+                tol = max(p.plane_inlier_m, 2.5 * cam.disparity.step_at(z))
+                plane = fit_plane(pts, inlier_m=tol, min_points=p.min_depth_points)
+        if plane is None or plane.inliers < p.min_depth_points:
+            if not p.pnp_fallback:
+                raise PoseRejected(Reject.NO_DEPTH, "too few depth readings inside the code")
+            t = pnp_pose(corners, cam.rgb, p.code_size_m)
+            if t is None:
+                raise PoseRejected(Reject.NO_DEPTH, "no depth and no PnP solution")
+            pts3 = _square_points(t, p.code_size_m)
+            _, side, rms, area = square_in_plane(pts3, t[:3, 3], t[:3, 2])
+            check_geometry(t, p.code_size_m, rms, area, self._geometry)
+            rng = float(np.linalg.norm(t[:3, 3]))
+            # range from the apparent size: σ_r = r σ_px / side_px (x √2 for two sides)
+            range_sigma = math.hypot(rng * sigma_px / det.side_px, p.range_sigma_rel * rng)
+            cov = pose_covariance(
+                t,
+                range_sigma_m=range_sigma,
+                corner_sigma_px=sigma_px,
+                side_px=det.side_px,
+                tilt_sigma_rad=math.radians(5.0),
+                focal_px=cam.rgb.fx,
+            )
+            return CameraLandmark(t, cov, pts3, side, "pnp")
+        t, pts3, side, rms, area = plane_pose(corners, plane, cam.rgb)
+        check_geometry(t, side, rms, area, self._geometry)
+        rng = float(np.linalg.norm(t[:3, 3]))
+        n = max(plane.inliers, 1)
+        quant = cam.disparity.step_at(rng) / math.sqrt(12.0)
+        noise = max(plane.rms, quant)
+        range_sigma = math.sqrt(noise**2 / n + (p.range_sigma_rel * rng) ** 2)
+        tilt = max(noise * math.sqrt(12.0) / (side * math.sqrt(n)), math.radians(0.3))
+        cov = pose_covariance(
+            t,
+            range_sigma_m=range_sigma,
+            corner_sigma_px=sigma_px,
+            side_px=det.side_px,
+            tilt_sigma_rad=tilt,
+            focal_px=cam.rgb.fx,
+        )
+        return CameraLandmark(t, cov, pts3, side, "plane")
+
+    def _paper_camera_pose(
+        self, det: qr.Detection, depth: NDArray | None, registered: bool | None
+    ) -> CameraLandmark:
+        p, cam = self.params, self.camera
+        if depth is None:
+            raise PoseRejected(Reject.NO_DEPTH, "no depth frame")
+        h, w = np.shape(depth)
+        box = Box.around(det.corners, p.nan_search_px + 1.0, w, h)
+        reg = _register(depth, cam, box, registered=registered)
+        pts = paper_corner_points(reg, box, det.corners, cam, p.nan_search_px)
+        if not np.all(np.isfinite(pts)):
+            missing = int(np.sum(~np.isfinite(pts[:, 2])))
+            raise PoseRejected(
+                Reject.NO_DEPTH, f"{missing} corner(s) without depth within {p.nan_search_px} px"
+            )
+        t = paper_pose(pts)
+        _, side, rms, area = square_in_plane(pts, t[:3, 3], t[:3, 2])
+        check_geometry(t, side, rms, area, self._geometry)
+        rng = float(np.linalg.norm(t[:3, 3]))
+        point_sigma = max(cam.disparity.step_at(rng), 0.005)
+        cov = pose_covariance(
+            t,
+            range_sigma_m=math.hypot(point_sigma / 2.0, p.range_sigma_rel * rng),
+            corner_sigma_px=max(p.corner_sigma_px, 1.0),
+            side_px=det.side_px,
+            tilt_sigma_rad=point_sigma * math.sqrt(2.0) / side,
+            focal_px=cam.rgb.fx,
+        )
+        return CameraLandmark(t, cov, pts, side, "paper")
+
+    # ------------------------------------------------------------------ frame
+
+    def process(
+        self,
+        rgb: NDArray[np.uint8],
+        depth: NDArray | None = None,
+        *,
+        depth_registered: bool | None = None,
+    ) -> VisionResult:
+        """One frame → detections, accepted landmarks, the fused fix and the rejections.
+
+        ``depth`` as delivered: raw 11-bit uint16 in depth-camera pixels, millimetres when
+        the camera model says ``registered``, or float metres (taken as registered to the
+        RGB image unless ``depth_registered=False``).
+        """
+        dets = self.detect(rgb)
+        rejections: list[Rejection] = []
+        candidates: list[tuple[qr.Detection, LandmarkPose, CameraLandmark, LandmarkFix]] = []
+        for det in dets:
+            try:
+                landmark = decode_payload(det.payload, self.site_key)
+            except LandmarkError as exc:
+                rejections.append(Rejection(det.payload, Reject.PAYLOAD, str(exc)))
+                continue
+            try:
+                cam = self.camera_pose(det, depth, depth_registered)
+            except PoseRejected as exc:
+                rejections.append(Rejection(det.payload, exc.reason, exc.detail))
+                continue
+            fix = landmark_fix(
+                det.payload,
+                landmark.matrix(),
+                cam.T_camera_landmark,
+                cam.covariance,
+                self.T_base_camera,
+                planar=self.params.mode == "ours",
+            )
+            problem = residual_problem(fix, self._fix_limits)
+            if problem is not None:
+                rejections.append(Rejection(det.payload, Reject.RESIDUAL, problem))
+                continue
+            candidates.append((det, landmark, cam, fix))
+        if self.params.mode == "paper":
+            kept_fixes, dropped = [c[3] for c in candidates], []
+        else:
+            kept_fixes, dropped = split_outliers([c[3] for c in candidates], self._fix_limits)
+        for f in dropped:
+            rejections.append(
+                Rejection(f.payload, Reject.DISAGREE, "robot pose disagrees with the other codes")
+            )
+        kept_ids = {id(f) for f in kept_fixes}
+        observations = tuple(Observation(*c) for c in candidates if id(c[3]) in kept_ids)
+        fix = None
+        if kept_fixes:
+            fix = plain_average(kept_fixes) if self.params.mode == "paper" else fuse(kept_fixes)
+        return VisionResult(tuple(dets), observations, fix, tuple(rejections))
+
+
+def _shrink(corners: NDArray[np.float64], factor: float) -> NDArray[np.float64]:
+    c = corners.mean(axis=0)
+    return c + (corners - c) * factor
+
+
+def _inside_quad(uv: NDArray[np.float64], quad: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Points inside a convex quadrilateral (either winding)."""
+    if len(uv) == 0:
+        return np.zeros(0, dtype=bool)
+    a = quad
+    b = np.roll(quad, -1, axis=0)
+    cross = (b[:, 0] - a[:, 0])[None, :] * (uv[:, 1:2] - a[:, 1][None, :]) - (b[:, 1] - a[:, 1])[
+        None, :
+    ] * (uv[:, 0:1] - a[:, 0][None, :])
+    return np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
+
+
+def _square_points(t: NDArray[np.float64], size: float) -> NDArray[np.float64]:
+    unit = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]])
+    return (unit * size) @ t[:3, :3].T + t[:3, 3]

@@ -1,0 +1,118 @@
+import numpy as np
+import pytest
+from fakes.synthetic_codes import camera_pose_looking_up, kinect_frame, plane_depth
+
+from edgeloc.core.depth import (
+    RAW_NO_DATA,
+    Box,
+    CameraModel,
+    DisparityModel,
+    Pinhole,
+    depth_points,
+    fit_plane,
+    paper_corner_points,
+    register_to_rgb,
+)
+
+CAM = CameraModel()
+
+
+@pytest.fixture(scope="module")
+def real_depths():
+    return {name: kinect_frame(name)[1] for name in ("ceiling", "block1", "block2")}
+
+
+def test_lookup_table_conversion_matches_the_model(real_depths):
+    for raw in real_depths.values():
+        a = CAM.depth_metres(raw)
+        b = CAM.disparity.to_metres(raw)
+        np.testing.assert_array_equal(np.isnan(a), raw == RAW_NO_DATA)
+        np.testing.assert_allclose(a, b, equal_nan=True)
+    mm = np.array([[0, 1500]], dtype=np.uint16)
+    reg = CameraModel(registered=True).depth_metres(mm)
+    assert np.isnan(reg[0, 0]) and reg[0, 1] == pytest.approx(1.5)
+    np.testing.assert_allclose(CAM.depth_metres(np.array([0.0, 2.0])), [np.nan, 2.0])
+
+
+def test_pinhole_rays_and_projection_are_inverse():
+    k = Pinhole(525.0, 520.0, 319.5, 239.5)
+    uv = np.array([[0.0, 0.0], [319.5, 239.5], [600.25, 17.75]])
+    np.testing.assert_allclose(k.project(k.rays(uv) * 2.3), uv, atol=1e-9)
+
+
+def test_registration_puts_the_plane_where_the_rgb_camera_sees_it():
+    t = camera_pose_looking_up(1.9, tilt=np.radians(12), tilt_axis=0.7)
+    raw = CAM.disparity.to_raw(plane_depth(t, CAM))
+    box = Box(200, 150, 420, 330)
+    reg = register_to_rgb(raw, CAM, box)
+    vs, us = np.nonzero(np.isfinite(reg))
+    assert len(vs) > 0.9 * reg.size
+    # analytic plane depth (RGB frame) at those RGB pixels
+    n, c = t[:3, 2], float(t[:3, 2] @ t[:3, 3])
+    rays = CAM.rgb.rays(np.column_stack([us + box.x0, vs + box.y0]).astype(float))
+    z_true = c / (rays @ n)
+    step = CAM.disparity.step_at(1.9)
+    assert np.median(np.abs(reg[vs, us] - z_true)) < step
+    pts, uv = depth_points(raw, CAM, box)
+    assert np.all((uv >= [box.x0 - 0.5, box.y0 - 0.5]) & (uv < [box.x1 - 0.5, box.y1 - 0.5]))
+    np.testing.assert_allclose(np.abs(pts @ n - c).max(), 0.0, atol=2 * step)
+
+
+def test_registered_input_is_only_cropped(real_depths):
+    metres = CAM.depth_metres(real_depths["ceiling"])
+    box = Box(10, 20, 50, 60)
+    np.testing.assert_array_equal(register_to_rgb(metres, CAM, box), metres[20:60, 10:50])
+    pts, _ = depth_points(metres, CAM, box)
+    assert len(pts) == np.isfinite(metres[20:60, 10:50]).sum()
+
+
+def test_paper_lookup_searches_nearest_valid_pixel_on_real_frames(real_depths):
+    for name, raw in real_depths.items():
+        reg = CAM.depth_metres(raw)  # treat as registered: the lookup is per pixel
+        box = Box(0, 0, 640, 480)
+        bad_v, bad_u = np.nonzero(np.isnan(reg[10:470, 10:630]))
+        assert len(bad_v) > 20, name
+        pick = np.linspace(0, len(bad_v) - 1, 4).astype(int)
+        corners = np.column_stack([bad_u[pick] + 10, bad_v[pick] + 10]).astype(float)
+        pts = paper_corner_points(reg, box, corners, CAM, search_px=10)
+        for (u, v), p in zip(corners.astype(int), pts, strict=True):
+            valid_v, valid_u = np.nonzero(np.isfinite(reg[v - 10 : v + 11, u - 10 : u + 11]))
+            d2 = (valid_u - 10) ** 2 + (valid_v - 10) ** 2
+            if len(d2) == 0 or d2.min() > 100:
+                assert np.all(np.isnan(p))
+                continue
+            # the point found is a real cloud point at the nearest valid pixel
+            uv = CAM.rgb.project(p[None])[0]
+            assert (uv[0] - u) ** 2 + (uv[1] - v) ** 2 == pytest.approx(d2.min(), abs=1e-6)
+            assert p[2] == reg[round(uv[1]), round(uv[0])]
+
+
+def test_paper_lookup_gives_nan_when_nothing_valid_within_radius(real_depths):
+    reg = CAM.depth_metres(real_depths["ceiling"]).copy()
+    reg[100:141, 100:141] = np.nan  # a 41 px hole: centre is 20 px from any reading
+    pts = paper_corner_points(reg, Box(0, 0, 640, 480), np.array([[120.0, 120.0]] * 4), CAM, 10)
+    assert np.all(np.isnan(pts))
+    pts = paper_corner_points(reg, Box(0, 0, 640, 480), np.array([[120.0, 120.0]] * 4), CAM, 25)
+    assert np.all(np.isfinite(pts))
+
+
+def test_robust_plane_ignores_outliers():
+    rng = np.random.default_rng(4)
+    n = np.array([0.1, -0.2, 1.0])
+    n /= np.linalg.norm(n)
+    xy = rng.uniform(-0.2, 0.2, size=(600, 2))
+    z = (1.9 - n[0] * xy[:, 0] - n[1] * xy[:, 1]) / n[2]
+    pts = np.column_stack([xy, z + rng.normal(0, 0.002, 600)])
+    pts[:150, 2] -= rng.uniform(0.05, 0.4, 150)  # 25 % shadows / objects in front
+    plane = fit_plane(pts, inlier_m=0.01)
+    assert plane is not None
+    assert np.degrees(np.arccos(plane.normal @ n)) < 0.5
+    assert plane.offset == pytest.approx(1.9, abs=0.002)
+    assert plane.inliers >= 430
+    assert fit_plane(pts[:10]) is None
+
+
+def test_disparity_model_round_trip_is_unchanged():
+    m = DisparityModel()
+    raw = np.arange(400, 1000, dtype=np.uint16)
+    np.testing.assert_array_equal(m.to_raw(m.to_metres(raw)), raw)
