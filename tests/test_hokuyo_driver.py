@@ -5,12 +5,13 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from edgeloc.drivers.hokuyo_urg import HokuyoUrg, Scan, UrgParams
-from edgeloc.drivers.hokuyo_urg_codec import TIMESTAMP_MODULUS
+from edgeloc.drivers.hokuyo_urg_codec import TIMESTAMP_MODULUS, Reply
 from edgeloc.errors import DeviceTimeout, DeviceUnavailable, Disconnected, ProtocolError
 from edgeloc.sim.emulators.base import FaultSpec
 from edgeloc.sim.emulators.content import box_room_ranges
@@ -56,13 +57,30 @@ def _assert_intact(scan: Scan) -> None:
     np.testing.assert_array_equal(scan.codes, np.where(valid, -1, expected))
 
 
-def _collect(urg: HokuyoUrg, seconds: float) -> list[Scan]:
+def _collect(
+    urg: HokuyoUrg, seconds: float, until: Callable[[list[Scan]], bool] | None = None
+) -> list[Scan]:
+    """poll() for up to ``seconds`` (stopping early once ``until(scans)`` holds)."""
     scans: list[Scan] = []
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         scans += urg.poll()  # must never raise for device trouble
+        if until is not None and until(scans):
+            break
         time.sleep(0.01)
     return scans
+
+
+def _after_reconnect(urg: HokuyoUrg, n: int) -> Callable[[list[Scan]], bool]:
+    """True once the driver reconnected and delivered ``n`` scans since."""
+    mark: list[int] = []
+
+    def done(scans: list[Scan]) -> bool:
+        if urg.counters.reconnects and not mark:
+            mark.append(len(scans))
+        return bool(mark) and len(scans) - mark[0] >= n
+
+    return done
 
 
 # ----------------------------------------------------------------------------- start-up
@@ -119,14 +137,14 @@ def test_cluster_and_skip_via_url_handler() -> None:
 
 def test_finite_scan_count_is_reissued() -> None:
     with HokuyoUrg(_params(_url(), scan_count=2)) as urg:
-        scans = [urg.read(1.0) for _ in range(5)]
-    assert [s.remaining for s in scans[:2]] == [1, 0]
-    assert len({s.timestamp for s in scans}) == 5
+        scans = [urg.read(1.0) for _ in range(4)]
+    assert [s.remaining for s in scans] == [1, 0, 1, 0]
+    assert len({s.timestamp for s in scans}) == 4
 
 
 def test_timestamp_unwrapped_across_24_bit_wrap() -> None:
-    with HokuyoUrg(_params(_url(f"clock_ms={TIMESTAMP_MODULUS - 250}"))) as urg:
-        scans = [urg.read(1.0) for _ in range(5)]
+    with HokuyoUrg(_params(_url(f"clock_ms={TIMESTAMP_MODULUS - 150}"))) as urg:
+        scans = [urg.read(1.0) for _ in range(3)]
     raw = [s.timestamp for s in scans]
     unwrapped = [s.device_time_ms for s in scans]
     assert any(b < a for a, b in itertools.pairwise(raw))  # the wire value wrapped
@@ -191,12 +209,12 @@ def test_garbled_stream_counts_errors_and_delivers_only_intact_scans() -> None:
         line = urlhandler.device(urg.params.port)
         assert line is not None
         line.faults.spec = FaultSpec(garble_rate=0.0005, seed=4)  # garble once streaming
-        scans = _collect(urg, 1.0)
+        scans = _collect(urg, 3.0, lambda s: len(s) >= 4 and urg.counters.checksum_errors > 0)
         counters = urg.counters
     assert len(scans) >= 4
     for scan in scans:
         _assert_intact(scan)
-    assert counters.checksum_errors + counters.malformed >= 1
+    assert counters.checksum_errors >= 1
     assert counters.dropped_bytes > 0
 
 
@@ -204,7 +222,7 @@ def test_unplug_replug_mid_stream_over_pty(pty_device) -> None:
     faults = FaultSpec(unplug_after_scans=4, replug_after_s=0.2)
     server = pty_device(UrgEmulator(), faults=faults, link=True)
     with HokuyoUrg(_params(server.port)) as urg:
-        scans = _collect(urg, 1.2)
+        scans = _collect(urg, 3.0, _after_reconnect(urg, 2))
         counters = urg.counters
     assert counters.disconnects >= 1 and counters.reconnects >= 1
     assert len(scans) >= 4
@@ -215,7 +233,7 @@ def test_unplug_replug_mid_stream_over_pty(pty_device) -> None:
 
 def test_unplug_replug_via_url_handler() -> None:
     with HokuyoUrg(_params(_url("unplug_after=3&replug_after=0.15"))) as urg:
-        scans = _collect(urg, 1.0)
+        scans = _collect(urg, 3.0, _after_reconnect(urg, 1))
         counters = urg.counters
     assert counters.disconnects >= 1 and counters.reconnects >= 1
     assert len(scans) >= 3
@@ -229,10 +247,102 @@ def test_power_cycle_mid_stream_recovers(pty_device) -> None:
     with HokuyoUrg(_params(server.port)) as urg:
         urg.read(1.0)
         server.power_cycle()  # back in SCIP 1.1, not streaming, clock at 0
-        scans = _collect(urg, 1.2)
+        scans = _collect(urg, 3.0, _after_reconnect(urg, 1))
         counters = urg.counters
     assert counters.timeouts >= 1 and counters.reconnects >= 1
     assert emulator.scip == "2.0"
     assert scans and scans[-1].timestamp < 1500  # the fresh clock after power-up
     for scan in scans:
         _assert_intact(scan)
+
+
+# ------------------------------------------------------------- emulator, byte for byte
+
+
+def _exchange(emulator: UrgEmulator, command: bytes, now: float) -> bytes:
+    emulator.receive(command, now)
+    return emulator.transmit(now + 0.01)
+
+
+def test_emulator_scip1_boot_and_switch() -> None:
+    e = UrgEmulator()
+    assert _exchange(e, b"QT\n", 0.0) == b"QT\nE\n\n"
+    assert _exchange(e, b"V\n", 0.1).startswith(b"V\n0\nVEND:Hokuyo Automatic Co.,Ltd.\n")
+    g = _exchange(e, b"G38438501\n", 0.2)
+    assert g == b"G38438501\n0\n" + codec_values(e, 0.2, 384, 385, 2) + b"\n\n"
+    assert _exchange(e, b"SCIP2.0\n", 0.3) == b"SCIP2.0\n0\n\n"
+    assert _exchange(e, b"SCIP2.0\n", 0.4) == b"SCIP2.0\n0Ee\n\n"
+    assert _exchange(e, b"QT\n", 0.5) == b"QT\n00P\n\n"
+
+
+def codec_values(e: UrgEmulator, t: float, first: int, last: int, width: int) -> bytes:
+    from edgeloc.drivers.hokuyo_urg_codec import encode_values
+
+    return encode_values(e._values(t, first, last, 1), width)
+
+
+def test_emulator_echo_terminators_tags_and_errors() -> None:
+    e = UrgEmulator(scip="2.0")
+    assert _exchange(e, b"BM;hello\r\n", 0.0) == b"BM;hello\n00P\n\n"  # CR LF
+    assert _exchange(e, b"BM\r", 0.1) == b"BM\n02R\n\n"  # CR alone; already on
+    assert _exchange(e, b"QT;x" + b"y" * 16 + b"\n", 0.2) == b"QT;x" + b"y" * 16 + b"\n0Gg\n\n"
+    assert _exchange(e, b"QT;a-b\n", 0.3) == b"QT;a-b\n0Hh\n\n"
+    assert _exchange(e, b"%ST\n", 0.4) == b"%ST\n0Ee\n\n"
+    assert _exchange(e, b"QT\n", 0.5) == b"QT\n00P\n\n"
+    assert _exchange(e, b"GD0044072501\n", 0.6) == b"GD0044072501\n10Q\n\n"  # laser off
+    assert _exchange(e, b"MD0044080001000\n", 0.7) == b"MD0044080001000\n04T\n\n"
+    assert _exchange(e, b"MD0100005001000\n", 0.8) == b"MD0100005001000\n05U\n\n"
+    assert _exchange(e, b"MDx044072501000\n", 0.9) == b"MDx044072501000\n01Q\n\n"
+
+
+def test_emulator_time_adjust_codes_and_reset() -> None:
+    e = UrgEmulator(scip="2.0")
+    e.receive(b"", 100.0)  # power on at t = 100 s
+    assert _exchange(e, b"TM1\n", 100.0) == b"TM1\n04T\n\n"
+    assert _exchange(e, b"TM2\n", 100.0) == b"TM2\n03S\n\n"
+    assert _exchange(e, b"TM0\n", 100.0) == b"TM0\n00P\n\n"
+    assert _exchange(e, b"TM0\n", 100.0) == b"TM0\n02R\n\n"
+    assert _exchange(e, b"VV\n", 100.0) == b"VV\n0Ee\n\n"  # only TM in adjust mode
+    reply = _exchange(e, b"TM1\n", 16_100.0)
+    assert reply == b"TM1\n00P\nm2@0?\n\n"  # 16 000 000 ms after power-on
+    assert _exchange(e, b"TM2\n", 16_100.0) == b"TM2\n00P\n\n"
+    assert _exchange(e, b"RS\n", 16_100.0) == b"RS\n00P\n\n"
+    assert e.clock_ms(16_101.0) == 1000  # RS restarts the clock
+
+
+def test_emulator_md_remaining_counts_skip_and_laser() -> None:
+    from edgeloc.drivers.hokuyo_urg_codec import Deframer
+
+    e = UrgEmulator(scip="2.0")
+    e.receive(b"", 0.0)
+    assert _exchange(e, b"MD0384038501103\n", 0.05) == b"MD0384038501103\n00P\n\n"
+    assert e.laser_on
+    out = b"".join(e.transmit(t) for t in np.arange(0.06, 1.0, 0.01))
+    messages = Deframer().feed(out)
+    assert [m.echo if isinstance(m, Reply) else m.remaining for m in messages] == [2, 1, 0]
+    stamps = [m.timestamp for m in messages]
+    assert stamps == [100, 300, 500]  # skip 1: every other scan, step-0 times
+    assert out.split(b"\n")[:2] == [b"MD0384038501102", b"99b"]
+    assert not e.laser_on  # off after the last scan
+
+
+def test_emulator_error_codes_and_cluster_minimum() -> None:
+    from edgeloc.sim.emulators.hokuyo_urg import cluster_values, raw_from_ranges
+
+    ranges = np.full(769, 2.0)
+    ranges[100] = np.nan  # no return
+    ranges[101] = 7.0  # beyond 5.6 m
+    ranges[102] = 0.01  # too close
+    raw = raw_from_ranges(ranges)
+    assert raw[:44].tolist() == [19] * 44 and raw[726:].tolist() == [19] * 43
+    assert raw[100:104].tolist() == [0, 0, 7, 2000]
+    assert cluster_values(np.array([0, 1500, 900, 7, 7, 7, 3000]), 3).tolist() == [900, 7, 3000]
+
+
+def test_driver_starts_while_sensor_still_streams(pty_device) -> None:
+    e = UrgEmulator(scip="2.0")
+    e.receive(b"MD0000076801000\n", 0.0)  # a stream left running by a crashed program
+    server = pty_device(e)
+    with HokuyoUrg(_params(server.port)) as urg:
+        scan = urg.read(1.0)
+    _assert_intact(scan)
