@@ -21,9 +21,10 @@ from edgeloc.sim.camera import (
     CeilingLight,
     CeilingPlane,
     CeilingScene,
+    real_frame_view,
     upward_camera,
 )
-from edgeloc.sim.camera_effects import DepthQuantiser, SensorEffects
+from edgeloc.sim.camera_effects import DepthQuantiser, SensorEffects, frame_statistics
 
 CEILING = 2.45
 CAMERA_Z = 0.70
@@ -124,7 +125,7 @@ def test_invalid_stripe_and_light_holes() -> None:
     assert depth[5, 5] != RAW_NO_DATA
 
 
-def test_soffit_is_nearer_and_casts_a_shadow_to_its_left() -> None:
+def test_soffit_is_nearer_and_casts_a_shadow_beside_it() -> None:
     model = CameraModel(effects=QUIET)
     renderer = CameraRenderer(make_scene(soffit=True, code_xy=(-2, -2)), model)
     # robot at the origin facing +x: camera x = robot left = map +y, image top = map +x,
@@ -137,17 +138,18 @@ def test_soffit_is_nearer_and_casts_a_shadow_to_its_left() -> None:
     v_edge = cy - fx_ * 0.5 / (2.15 - CAMERA_Z)
     assert abs(float(depth[int(v_edge) - 20, 300]) - 1.45) < 0.01
     assert abs(float(depth[int(v_edge) + 60, 300]) - 1.75) < 0.01
-    # facing -y the camera's x axis (robot left) is map +x: the soffit fills the image's
-    # right part, and the projector (on the camera's +x side) shadows the far ceiling
-    # just left of the step
-    t90 = upward_camera(0.0, 0.0, -math.pi / 2, CAMERA_Z)
+    # facing +y the camera's x axis (robot left) is map -x: the soffit fills the image's
+    # left part, and the projector (on the image's -x side, as in the real frame) shadows
+    # the far ceiling just right of the step
+    t90 = upward_camera(0.0, 0.0, math.pi / 2, CAMERA_Z)
     holes = model.disparity.to_metres(renderer.render(t90).depth_raw)
     row = holes[240, :-8]
     bad = np.flatnonzero(np.isnan(row))
-    assert 1 <= len(bad) <= 20  # shadow band a few pixels wide, on the far surface
-    far_side = row[bad.min() - 3]
-    assert abs(float(far_side) - 1.75) < 0.01  # left of the shadow: the high ceiling
-    assert abs(float(row[bad.max() + 3]) - 1.45) < 0.01  # right of it: the soffit
+    # 575.8 * 0.075 * (1/1.45 - 1/1.75) = 5.1 px
+    assert len(bad) == 6
+    assert bad.max() - bad.min() == len(bad) - 1  # one band
+    assert abs(float(row[bad.min() - 3]) - 1.45) < 0.01  # left of the shadow: the soffit
+    assert abs(float(row[bad.max() + 3]) - 1.75) < 0.01  # right of it: the high ceiling
 
 
 # --------------------------------------------------------------------------- rgb geometry
@@ -290,3 +292,51 @@ def test_scene_validation() -> None:
         CeilingPlane(square(1.0), 2.4, texture="marble")
     with pytest.raises(ValueError, match="4x4"):
         CeilingCode(np.eye(3), 0.21, encode_payload(0, 0, 2.4, 0, 0, 0))
+
+
+# --------------------------------------------------------------------------- realism
+
+
+def test_depth_statistics_match_the_real_ceiling_frame() -> None:
+    """The real frame's figures (shared/data/kinect/ceiling.npz, docs/sim-camera.md)."""
+    scene, t = real_frame_view()
+    frame = CameraRenderer(scene, CameraModel(), seed=4).render(t)
+    stats = frame_statistics(frame.rgb, frame.depth_raw)
+    assert stats["depth_stripe_px"] == 8
+    assert stats["depth_invalid_share"] == pytest.approx(0.0130, abs=0.002)
+    assert stats["depth_residual_std_counts"] == pytest.approx(0.846, abs=0.12)
+    assert stats["depth_equal_neighbours_x"] == pytest.approx(0.753, abs=0.06)
+    assert stats["depth_equal_neighbours_y"] == pytest.approx(0.673, abs=0.06)
+    assert stats["radial_9"] == pytest.approx(0.636, abs=0.1)  # corners vs centre
+
+
+def test_jpeg_option_keeps_codes_readable() -> None:
+    effects = SensorEffects(jpeg_quality=75)
+    t = upward_camera(0.05, -0.1, 0.7, CAMERA_Z)
+    raw = CameraRenderer(make_scene(), CameraModel(), seed=2).render(t)
+    jpeg = CameraRenderer(make_scene(), CameraModel(effects=effects), seed=2).render(t)
+    assert jpeg.rgb.shape == raw.rgb.shape and jpeg.rgb.dtype == np.uint8
+    assert not np.array_equal(jpeg.rgb, raw.rgb)
+    assert np.abs(jpeg.rgb.astype(int) - raw.rgb.astype(int)).mean() < 6
+    assert decode(jpeg) == [make_scene().codes[0].payload]
+
+
+def test_scalar_speed_is_along_the_robot_forward_axis() -> None:
+    scene = replace(make_scene(), ambient=0.2)  # dim: long exposure, visible blur
+    model = CameraModel(effects=SensorEffects(read_noise=0.0, full_well_e=1e12))
+    yaw = 0.0  # the tile grid runs along the image axes
+    t = upward_camera(0.0, 0.0, yaw, CAMERA_Z)
+    forward_map = [math.cos(yaw), math.sin(yaw), 0.0]
+    a = CameraRenderer(scene, model, seed=9).render(t, linear_velocity=1.0)
+    b = CameraRenderer(scene, model, seed=9).render(t, linear_velocity=forward_map)
+    still = CameraRenderer(scene, model, seed=9).render(t)
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    assert a.info.exposure_s == pytest.approx(1 / 30)
+
+    def gradient_energy(f: CameraFrame) -> tuple[float, float]:
+        g = cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)[20:180, 20:240]
+        return float(np.abs(np.diff(g, axis=1)).mean()), float(np.abs(np.diff(g, axis=0)).mean())
+
+    # forward = image up: 1 m/s over 1/30 s at 1.75 m smears 10 px along the columns
+    (ax, ay), (sx, sy) = gradient_energy(a), gradient_energy(still)
+    assert ay / sy < 0.6 * (ax / sx)  # much more detail lost across the motion

@@ -780,6 +780,44 @@ def upward_camera(x: float, y: float, yaw: float, camera_z: float = 0.70) -> np.
     return t_map_base @ se3_from_xyz_rpy((0.0, 0.0, camera_z), (0.0, 0.0, math.pi / 2))
 
 
+def real_frame_view(ambient: float = 1.0) -> tuple[CeilingScene, np.ndarray]:
+    """A painted ceiling seen like the real ``ceiling.npz`` frame: 1.01 m away, tilted 37.6°.
+
+    The tilt (about an axis 29.3° from the camera's x axis) and the distance come from a
+    plane fitted to the real frame's depth, so depth statistics compare like for like.
+    """
+    from edgeloc.core.geometry import se3_from_xyz_rpy
+
+    height = 2.45
+    square = np.array([[-9.0, -9.0], [9.0, -9.0], [9.0, 9.0], [-9.0, 9.0]])
+    scene = CeilingScene(
+        planes=(CeilingPlane(square, height, texture="plaster"),), texture_seed=2, ambient=ambient
+    )
+    axis, tilt = math.radians(29.3), math.radians(37.6)
+    t = (
+        se3_from_xyz_rpy((0.0, 0.0, height - 1.01), (0.0, 0.0, axis))
+        @ se3_from_xyz_rpy((0.0, 0.0, 0.0), (tilt, 0.0, 0.0))
+        @ se3_from_xyz_rpy((0.0, 0.0, 0.0), (0.0, 0.0, -axis))
+    )
+    return scene, t
+
+
+def compare_with_real_frame(
+    npz_path: str, *, frames: int = 3, seed: int = 4
+) -> dict[str, tuple[float, float]]:
+    """``frame_statistics`` of the real frame and of the matched simulated view (mean of
+    ``frames``), per key: ``(real, simulated)``."""
+    data = np.load(npz_path)
+    real = fx.frame_statistics(data["rgb"], data["depth"])
+    scene, t = real_frame_view()
+    renderer = CameraRenderer(scene, CameraModel(), seed=seed)
+    sims = []
+    for _ in range(frames):
+        frame = renderer.render(t)
+        sims.append(fx.frame_statistics(frame.rgb, frame.depth_raw))
+    return {k: (real[k], float(np.mean([s[k] for s in sims]))) for k in real}
+
+
 def bench_render(n: int = 50, *, seed: int = 0) -> float:
     """CPU milliseconds per RGB + depth frame (one thread) over ``n`` frames of a moving robot.
 

@@ -61,7 +61,7 @@ class SensorEffects:
     depth_noise_fine: float = 0.12
     depth_coarse_cell_px: tuple[int, int] = (10, 10)  # blob size along x, y
     invalid_stripe_px: int = 8  # right edge of the depth image never has data
-    projector_baseline_m: float = 0.075  # shadows left of depth steps
+    projector_baseline_m: float = -0.075  # < 0: projector on the image's -x side
     light_hole_brightness: float = 8.0  # lights brighter than this blind the IR camera
     light_hole_margin_px: int = 3
     ink_hole_probability: float = 0.15  # toner black absorbs the IR pattern now and then
@@ -243,21 +243,27 @@ def coarse_noise(
 
 
 def shadow_mask(depth_m: F32, fx: float, baseline_m: float, threshold_m: float = 0.04):
-    """Pixels the projector cannot light: left of a nearer surface, as wide as the parallax.
+    """Far-surface pixels the IR projector cannot light, next to a nearer surface.
 
-    The Kinect's IR projector sits ``baseline_m`` to the +x side of the IR camera, so a
-    near edge throws a shadow ``fx * b * (1/z_near - 1/z_far)`` pixels wide onto the far
-    surface on its -x (left) side.
+    A near edge throws a shadow ``fx * |b| * (1/z_near - 1/z_far)`` pixels wide onto the
+    far surface, on the side away from the projector: ``baseline_m > 0`` puts the
+    projector on the image's +x side (shadow left of near things), ``< 0`` on its -x side
+    (shadow right of them, as in the real libfreenect frame, see docs/sim-camera.md).
+    Returns None when the view has no depth step.
     """
     finite = np.where(np.isfinite(depth_m), depth_m, np.float32(1e3))
-    zmin, zmax = float(finite.min()), float(np.nanmax(np.where(finite < 1e3, finite, np.nan)))
+    near_far = finite[finite < 1e3]
+    if near_far.size == 0:
+        return None
+    zmin, zmax = float(near_far.min()), float(near_far.max())
     if not (zmax - zmin > threshold_m):
         return None
-    width = max(1, math.ceil(fx * baseline_m * (1.0 / zmin - 1.0 / zmax)))
+    width = max(1, math.ceil(fx * abs(baseline_m) * (1.0 / zmin - 1.0 / zmax)))
     kernel = np.ones((1, width + 1), np.uint8)
-    # erode = min over [u, u + width] (anchor at the kernel's left end)
-    nearest_right = cv2.erode(finite, kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-    return (finite - nearest_right) > threshold_m
+    # erode = running minimum: over [u, u + width] (anchor left) or [u - width, u] (right)
+    anchor = (0, 0) if baseline_m > 0 else (width, 0)
+    nearest = cv2.erode(finite, kernel, anchor=anchor, borderType=cv2.BORDER_REPLICATE)
+    return (finite - nearest) > threshold_m
 
 
 # --------------------------------------------------------------------------- statistics
