@@ -16,6 +16,7 @@ from edgeloc.core.depth import DisparityModel
 from edgeloc.drivers.kinect import (
     Backoff,
     DepthConversion,
+    DepthRegistration,
     FramePairer,
     Kinect,
     KinectSettings,
@@ -168,6 +169,23 @@ def test_registration_shifts_by_baseline_over_depth_and_nearest_wins():
     z2[240, 310] = 1.0  # -> 310 - 20 = 290
     out2 = register_depth(z2, k, k, (0.04, 0.0, 0.0))
     assert out2[240, 290] == pytest.approx(1.0)
+
+
+def test_registration_general_offset_matches_the_sideways_fast_path():
+    rng = np.random.default_rng(3)
+    z = rng.uniform(0.8, 3.0, (480, 640)).astype(np.float32)
+    z[rng.random((480, 640)) < 0.05] = np.nan
+    kd, kr = CAMERA.depth_intrinsics, CAMERA.rgb_intrinsics
+    fast = DepthRegistration(kd, kr, (0.025, 0.0, 0.0))(z)
+    general = DepthRegistration(kd, kr, (0.025, 0.0, 1e-6))(z)  # takes the general path
+    same = (np.isnan(fast) & np.isnan(general)) | (np.abs(fast - general) < 1e-5)
+    assert same.mean() > 0.99  # only pixels on a rounding boundary differ
+    # a vertical offset moves rows: 500 px * 0.04 m / 2 m = 10 rows up
+    k = (500.0, 500.0, 320.0, 240.0)
+    plane = np.full((480, 640), np.nan, np.float32)
+    plane[240, 320] = 2.0
+    out = DepthRegistration(k, k, (0.0, 0.04, 0.0))(plane)
+    assert out[230, 320] == pytest.approx(2.0) and np.count_nonzero(np.isfinite(out)) == 1
 
 
 def test_conversion_registered_mm_and_11bit_model():

@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import importlib
 import logging
 import math
@@ -50,7 +51,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from edgeloc.core.depth import DisparityModel
+from edgeloc.core.depth import RAW_NO_DATA, DisparityModel
 from edgeloc.drivers.kinect_recording import HEIGHT, WIDTH, RawTilt
 from edgeloc.errors import DeviceError, DeviceTimeout, DeviceUnavailable, Disconnected
 from edgeloc.schema import Invalid, key, section
@@ -219,13 +220,22 @@ class DepthConversion:
             register,
         )
 
+    @functools.cached_property
+    def _registration(self) -> DepthRegistration:
+        return DepthRegistration(self.depth_intrinsics, self.rgb_intrinsics, self.depth_to_rgb)
+
+    @functools.cached_property
+    def _metres_of_raw(self) -> NDArray[np.float32]:
+        # the model over every 11-bit value: a table lookup is ~3x faster than the maths
+        return self.model.to_metres(np.arange(RAW_NO_DATA + 1))
+
     def __call__(self, depth_raw: NDArray[np.uint16]) -> NDArray[np.float32]:
         if self.depth_format == "registered":
             return mm_to_metres(depth_raw)
-        metres = self.model.to_metres(depth_raw)
+        metres = np.take(self._metres_of_raw, depth_raw, mode="clip")  # >= 2047: no data
         if not self.register:
             return metres
-        return register_depth(metres, self.depth_intrinsics, self.rgb_intrinsics, self.depth_to_rgb)
+        return self._registration(metres)
 
 
 def mm_to_metres(depth_mm: NDArray[np.uint16]) -> NDArray[np.float32]:
@@ -235,6 +245,65 @@ def mm_to_metres(depth_mm: NDArray[np.uint16]) -> NDArray[np.float32]:
     return metres
 
 
+class DepthRegistration:
+    """Re-projects depth images (metres, NaN = none) into the RGB camera's pixel grid.
+
+    Each depth pixel is back-projected with the depth intrinsics, moved into the RGB frame
+    (``p_rgb = p_depth - depth_to_rgb``; rotation taken as identity, as in ``[camera]``) and
+    projected with the RGB intrinsics; the nearest point wins where several land on one
+    pixel (z-buffer); RGB pixels nothing lands on are NaN; the value is the RGB camera's z.
+    The per-pixel rays are computed once. With the offset purely sideways (the Kinect's
+    case) the RGB row does not depend on depth and the column is ``a - b / z`` per pixel.
+    """
+
+    def __init__(
+        self,
+        depth_intrinsics: tuple[float, float, float, float],
+        rgb_intrinsics: tuple[float, float, float, float],
+        depth_to_rgb: tuple[float, float, float],
+        shape: tuple[int, int] = (HEIGHT, WIDTH),
+        out_shape: tuple[int, int] = (HEIGHT, WIDTH),
+    ) -> None:
+        f32 = np.float32
+        fxd, fyd, cxd, cyd = (f32(v) for v in depth_intrinsics)
+        self._fxr, self._fyr, self._cxr, self._cyr = (f32(v) for v in rgb_intrinsics)
+        self._t = tuple(f32(v) for v in depth_to_rgb)
+        h, w = shape
+        self.out_shape = out_shape
+        self._xd = ((np.arange(w, dtype=f32) - cxd) / fxd)[None, :]
+        self._yd = ((np.arange(h, dtype=f32) - cyd) / fyd)[:, None]
+        oh, ow = out_shape
+        self._sideways = depth_to_rgb[1] == 0 and depth_to_rgb[2] == 0
+        if self._sideways:
+            vr = np.rint(self._fyr * self._yd + self._cyr)
+            self._row_start = np.where((vr >= 0) & (vr < oh), vr * ow, np.nan).astype(f32)
+            self._a = self._fxr * self._xd + self._cxr
+            self._b = self._fxr * self._t[0]
+
+    def __call__(self, depth_m: NDArray[np.float32]) -> NDArray[np.float32]:
+        oh, ow = self.out_shape
+        z = depth_m.astype(np.float32, copy=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if self._sideways:
+                zr = z
+                ur = np.rint(self._a - self._b / z)
+                flat = self._row_start + ur  # NaN where the row or the depth is invalid
+            else:
+                tx, ty, tz = self._t
+                zr = z - tz
+                ur = np.rint((self._xd * z - tx) * self._fxr / zr + self._cxr)
+                vr = np.rint((self._yd * z - ty) * self._fyr / zr + self._cyr)
+                flat = np.where((vr >= 0) & (vr < oh), vr * ow + ur, np.nan)
+            ok = (zr > 0) & (ur >= 0) & (ur < ow) & np.isfinite(flat)
+        n = oh * ow
+        index = np.where(ok, flat, n).astype(np.intp).ravel()  # n = a bin for the rest
+        out = np.full(n + 1, np.inf, np.float32)
+        np.minimum.at(out, index, np.where(ok, zr, np.inf).ravel())
+        out = out[:n]
+        out[np.isinf(out)] = np.nan
+        return out.reshape(oh, ow)
+
+
 def register_depth(
     depth_m: NDArray[np.float32],
     depth_intrinsics: tuple[float, float, float, float],
@@ -242,32 +311,11 @@ def register_depth(
     depth_to_rgb: tuple[float, float, float],
     shape: tuple[int, int] = (HEIGHT, WIDTH),
 ) -> NDArray[np.float32]:
-    """Re-project a depth image (metres, NaN = none) into the RGB camera's pixel grid.
-
-    Each valid depth pixel is back-projected with the depth intrinsics, moved into the RGB
-    frame (``p_rgb = p_depth - depth_to_rgb``; rotation taken as identity, as in ``[camera]``)
-    and projected with the RGB intrinsics; the nearest point wins where several land on one
-    pixel (z-buffer). RGB pixels nothing lands on are NaN. Returned depth is the RGB
-    camera's z.
-    """
-    fxd, fyd, cxd, cyd = depth_intrinsics
-    fxr, fyr, cxr, cyr = rgb_intrinsics
-    tx, ty, tz = depth_to_rgb
-    v, u = np.nonzero(np.isfinite(depth_m))
-    z = depth_m[v, u].astype(np.float32)
-    x = (u.astype(np.float32) - np.float32(cxd)) * z / np.float32(fxd) - np.float32(tx)
-    y = (v.astype(np.float32) - np.float32(cyd)) * z / np.float32(fyd) - np.float32(ty)
-    zr = z - np.float32(tz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ur = np.rint(x * np.float32(fxr) / zr + np.float32(cxr))
-        vr = np.rint(y * np.float32(fyr) / zr + np.float32(cyr))
-    oh, ow = shape
-    inside = (zr > 0) & (ur >= 0) & (ur < ow) & (vr >= 0) & (vr < oh)
-    flat = vr[inside].astype(np.intp) * ow + ur[inside].astype(np.intp)
-    out = np.full(oh * ow, np.inf, np.float32)
-    np.minimum.at(out, flat, zr[inside])
-    out[np.isinf(out)] = np.nan
-    return out.reshape(oh, ow)
+    """One-off :class:`DepthRegistration` of ``depth_m`` into an RGB image of ``shape``."""
+    reg = DepthRegistration(
+        depth_intrinsics, rgb_intrinsics, depth_to_rgb, depth_m.shape, out_shape=shape
+    )
+    return reg(depth_m)
 
 
 def ticks_diff(a: int, b: int) -> int:

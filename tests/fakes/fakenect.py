@@ -109,3 +109,55 @@ def real_frames() -> list[RealFrame]:
                 RealFrame(f.stem, z[rgb_key].astype(np.uint8), z[depth_key].astype(np.uint16))
             )
     return out
+
+
+BENCH = r"""
+import json, sys
+from edgeloc.drivers.kinect import KinectSettings, measure_overhead
+from edgeloc.runtime.settings.robot import CameraSettings
+opts = json.loads(sys.argv[1])
+settings = KinectSettings(depth_format="11bit", queue_frames=8, **opts["settings"])
+print(json.dumps(measure_overhead(opts["seconds"], settings, CameraSettings())))
+"""
+
+
+def measure_capture_overhead(
+    capture: str, register: bool, *, frames: int = 150, seconds: float = 4.0
+) -> dict[str, float]:
+    """CPU ms per frame of the driver under fakenect (not a test: run it by hand).
+
+    Builds a ``frames``-long 30 Hz recording of varying synthetic frames, then runs
+    :func:`edgeloc.drivers.kinect.measure_overhead` in a fakenect subprocess.
+    """
+    import json
+    import tempfile
+
+    from edgeloc.drivers.kinect_recording import RawTilt, write_recording
+
+    reason = missing()
+    if reason:
+        raise RuntimeError(reason)
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    raw = rng.integers(600, 900, (480, 640), dtype=np.uint16)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp)
+        shim = compile_shim(tmp_path)
+        clip = [(np.roll(base, i, axis=1), np.roll(raw, i, axis=0)) for i in range(frames)]
+        recording = write_recording(tmp_path / "rec", clip, tilt=RawTilt(0, 0, 819, 0, 0))
+        opts = {"settings": {"capture": capture, "register": register}, "seconds": seconds}
+        proc = run_python(BENCH, recording, shim, json.dumps(opts), timeout=seconds + 30)
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr[-2000:])
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+if __name__ == "__main__":  # cd tests && ../.venv/bin/python -m fakes.fakenect
+    for capture in ("process", "thread"):
+        for register in (False, True):
+            r = measure_capture_overhead(capture, register)
+            print(
+                f"capture={capture:7s} register={register!s:5s} frames={r['frames']:4.0f} "
+                f"loop={r['loop_ms']:5.2f} ms worker={r['worker_ms']:5.2f} ms "
+                f"total={r['total_ms']:5.2f} ms per frame"
+            )
