@@ -13,9 +13,10 @@ Start-up (also after every reconnect), as the URG-04LX needs it:
    otherwise the request is re-issued whenever its remaining count reaches 0.
 
 :meth:`HokuyoUrg.poll` never blocks and never raises for device trouble: a disconnect, a
-stalled stream (no scan within ``timeout``, or the same timestamp three times) or a start-up
-failure closes the port and retries with bounded exponential back-off; every event is
-counted in :attr:`HokuyoUrg.counters`. A scan is only delivered whole and checksum-clean.
+stalled stream (no bytes within ``timeout``, no intact scan within 4 × ``timeout``, or the
+same timestamp three times) or a start-up failure closes the port and retries with bounded
+exponential back-off; every event is counted in :attr:`HokuyoUrg.counters`. A scan is only
+delivered whole and checksum-clean.
 
 Probe by hand: ``python -m edgeloc.drivers.hokuyo_urg /dev/ttyACM0`` (or the pts that
 ``edgeloc emulate hokuyo`` prints) prints one line per scan.
@@ -99,7 +100,8 @@ class UrgParams:
         "URG-04LX", "text the PP MODL line must contain (empty = accept any SCIP 2.0 sensor)"
     )
     timeout: float = key(
-        0.5, "no scan for this long while streaming = stalled: reconnect", unit="s",
+        0.5, "no data for this long while streaming (or 4x as long without an intact scan) "
+        "= stalled: reopen and restart", unit="s",
         minimum=0.05,
     )  # fmt: skip
     reply_timeout: float = key(
@@ -193,6 +195,7 @@ class HokuyoUrg:
         self._sync_ms = 0
         self._sync_host = 0.0
         self._last_scan_at = 0.0
+        self._last_rx_at = 0.0
         self._last_stamp = -1
         self._same_stamp = 0
         self._closed = True  # until the start-up sequence has succeeded
@@ -288,6 +291,7 @@ class HokuyoUrg:
     def _receive(self, data: bytes, now: float) -> None:
         if data:
             self.counters.bytes_in += len(data)
+            self._last_rx_at = now
         for message in self._deframer.feed(data):
             self.counters.frames += 1
             self._handle(message, now)
@@ -377,11 +381,18 @@ class HokuyoUrg:
         if self._handshake is not None and self._pending is not None:
             if now - self._pending[1] > self.params.reply_timeout:
                 self._advance(_Exchange(None, self._pending[1], now))
-        elif self._streaming and now - self._last_scan_at > self._stall_after:
-            self.counters.timeouts += 1
-            raise DeviceTimeout(
-                self.device, f"no scan for {now - self._last_scan_at:.2f} s while streaming"
-            )
+        elif self._streaming:
+            # Silence means stalled or reset (restart it); bytes that never make a good scan
+            # (a very noisy line) only call for a restart after much longer.
+            silent = now - self._last_rx_at
+            if silent > self._stall_after or now - self._last_scan_at > 4 * self._stall_after:
+                self.counters.timeouts += 1
+                what = (
+                    f"no data for {silent:.2f} s"
+                    if silent > self._stall_after
+                    else (f"no intact scan for {now - self._last_scan_at:.2f} s")
+                )
+                raise DeviceTimeout(self.device, f"{what} while streaming")
 
     def _send(self, command: bytes) -> None:
         self._link.write(command)
@@ -428,7 +439,7 @@ class HokuyoUrg:
             self._handshake = None
             self._pending = None
             self._streaming = True
-            self._last_scan_at = self._clock()
+            self._last_scan_at = self._last_rx_at = self._clock()
             self._last_stamp, self._same_stamp = -1, 0
             if self.counters.reconnects or self._backoff.failures:
                 self.counters.reconnects += 1
