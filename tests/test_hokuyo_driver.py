@@ -215,6 +215,7 @@ def test_garbled_stream_counts_errors_and_delivers_only_intact_scans() -> None:
     for scan in scans:
         _assert_intact(scan)
     assert counters.checksum_errors >= 1
+    assert counters.reconnects == 0  # a noisy line is not a dead one
     assert counters.dropped_bytes > 0
 
 
@@ -346,3 +347,18 @@ def test_driver_starts_while_sensor_still_streams(pty_device) -> None:
     with HokuyoUrg(_params(server.port)) as urg:
         scan = urg.read(1.0)
     _assert_intact(scan)
+
+
+def test_wire_length_for_transmission_delay() -> None:
+    from edgeloc.drivers.hokuyo_urg import _wire_length
+    from edgeloc.drivers.hokuyo_urg_codec import decode, encode_scan_reply
+
+    for echo, n, width in [
+        (b"MD0044072501000;ab", 682, 3),
+        (b"GD0044072501", 682, 3),
+        (b"MS0044072503100", 228, 2),
+        (b"MD0000076801000", 769, 3),
+    ]:
+        frame = encode_scan_reply(echo, b"99" if echo[:1] == b"M" else b"00", 5, [100] * n, width)
+        scan = decode(frame)[1]
+        assert isinstance(scan, Scan) and _wire_length(scan) == len(frame)

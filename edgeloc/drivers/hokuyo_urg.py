@@ -539,7 +539,8 @@ def _wire_length(scan: Scan) -> int:
     chars = len(scan.raw) * width
     lines = -(-chars // 64)
     echo = 15 if scan.command in ("MD", "MS") else 12
-    return echo + 1 + len(scan.tag) + 4 + 6 + chars + 2 * lines + 1
+    tag = len(scan.tag) + 1 if scan.tag else 0
+    return echo + tag + 1 + 4 + 6 + chars + 2 * lines + 1
 
 
 def bench_decode(repeats: int = 2000) -> float:
