@@ -193,3 +193,75 @@ def test_ceiling_scene_for_the_camera():
     assert soffit[0].texture == "plaster"
     assert scene.codes[0].payload == DEFAULT.landmarks[0].payload
     assert (scene.codes[3].T_map_landmark == DEFAULT.landmarks[3].matrix()).all()
+
+
+SMALL_WORLD = """
+[world]
+name = "small"
+bounds = [-4.0, -3.0, 4.0, 3.0]
+
+[[walls]]
+points = [[-3.0, -2.0], [3.0, -2.0], [3.0, 2.0], [-3.0, 2.0], [-3.0, -2.0]]
+thickness = 0.1
+
+[[ceilings]]
+name = "room"
+polygon = [[-3, -2], [3, -2], [3, 2], [-3, 2]]
+height = 2.5
+
+[[landmarks]]
+name = "A"
+pose = [1.5, 0.0, 0.0]
+
+[route]
+start = [0.0, 0.0, 0.0]
+dwell_s = 1.0
+
+[[route.waypoints]]
+at = [1.5, 0.0]
+
+[[route.waypoints]]
+at = [-1.5, 0.5]
+"""
+
+
+def test_cli_drive_reports_raw_odometry_honestly(tmp_path, capsys):
+    import json
+
+    from edgeloc.runtime.cli import main
+    from edgeloc.runtime.commands.sim import NOT_WIRED
+
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+    out = tmp_path / "run.json"
+    assert main(["sim", "--world", str(world), "--seed", "5", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert NOT_WIRED in text and "laser scans: sick" in text
+    report = json.loads(out.read_text())
+    assert report["note"] == NOT_WIRED and report["finished"] and report["seed"] == 5
+    assert [s["waypoint"] for s in report["stops"]] == [1, 2]
+    assert report["stops"][0]["landmarks_in_view"] == ["A"]
+    assert report["scan_counts"]["urg"] > 50
+    first = report["stops"][0]
+    assert math.dist((first["true_pose"]["x"], first["true_pose"]["y"]), (1.5, 0.0)) < 0.05
+
+
+def test_cli_render_under_a_landmark_and_map(tmp_path, capsys):
+    import json
+
+    from edgeloc.runtime.cli import main
+
+    png, npy, info = tmp_path / "f.png", tmp_path / "d.npy", tmp_path / "f.json"
+    argv = ["sim", "render", "--under-landmark", "3", "-o", str(png)]
+    assert main([*argv, "--depth", str(npy), "--json", str(info)]) == 0
+    depth = np.load(npy)
+    assert depth.shape == (480, 640) and depth.dtype == np.uint16
+    data = json.loads(info.read_text())
+    seen = {lm["index"]: lm for lm in data["landmarks"]}
+    assert seen[3]["fully_in_view"] and seen[3]["name"] == "H4"
+    assert seen[3]["distance_m"] == pytest.approx(2.45 - 0.70, abs=0.01)
+    assert png.stat().st_size > 10_000
+    assert main(["sim", "render", "-o", str(png)]) == 1
+    assert "exactly one of --pose" in capsys.readouterr().err
+    assert main(["sim", "map", "-o", str(tmp_path / "map.yaml")]) == 0
+    assert (tmp_path / "map.pgm").stat().st_size > 500 * 300
