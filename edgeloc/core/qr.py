@@ -45,6 +45,7 @@ class Detection:
     refined: bool = False
     decoder_corners: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 2)))
     modules: int = QR_MODULES  # symbol width in modules: 21 (version 1), 25 (version 2)
+    mirrored: bool = False  # printed mirror-image (or seen through the paper)
 
     @property
     def centre(self) -> NDArray[np.float64]:
@@ -283,6 +284,72 @@ def refine_corners(
     return Refinement(new, sigma, quality, ok)
 
 
+def _format_words(dark: NDArray[np.bool_]) -> tuple[int, int]:
+    """The two copies of the 15-bit format information, read as zxing does.
+
+    ``dark[y, x]``. Copy 1 wraps the top-left finder, copy 2 is split between the
+    top-right and bottom-left finders; in a correctly read symbol they are equal.
+    """
+    n = dark.shape[0]
+    one = [(i, 8) for i in range(6)] + [(7, 8), (8, 8), (8, 7)] + [(8, j) for j in range(5, -1, -1)]
+    two = [(8, j) for j in range(n - 1, n - 8, -1)] + [(i, 8) for i in range(n - 8, n)]
+
+    def word(cells: list[tuple[int, int]]) -> int:
+        w = 0
+        for x, y in cells:
+            w = (w << 1) | int(dark[y, x])
+        return w
+
+    return word(one), word(two)
+
+
+def is_mirrored(grey: NDArray[np.uint8], corners: NDArray[np.float64], modules: int) -> bool:
+    """Whether the symbol is a mirror image of a QR code (zxing reads those silently).
+
+    The module grid is sampled through the corners' homography; the two copies of the
+    format information agree when read the normal way round and disagree when the
+    symbol is mirrored (then they agree with rows and columns swapped). Each reading
+    is scored by the distance of both copies to the nearest valid format word.
+    """
+    import cv2
+
+    h = homography_from_corners(corners, modules)
+    c = np.arange(modules) + 0.5
+    gx, gy = np.meshgrid(c, c)
+    uv = _apply_h(h, np.column_stack([gx.ravel(), gy.ravel()]))
+    vals = cv2.remap(
+        grey,
+        uv[:, 0].astype(np.float32).reshape(modules, modules),
+        uv[:, 1].astype(np.float32).reshape(modules, modules),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(np.float32)
+    # finder cores are dark, the rings around them light: threshold half-way
+    dark_ref = float(np.mean([vals[3, 3], vals[3, modules - 4], vals[modules - 4, 3]]))
+    light_ref = float(np.mean([vals[1, 1], vals[1, modules - 2], vals[modules - 2, 1]]))
+    dark = vals < 0.5 * (dark_ref + light_ref)
+    normal = sum(_format_distance(w) for w in _format_words(dark))
+    mirror = sum(_format_distance(w) for w in _format_words(dark.T))
+    # BCH(15,5) words are >= 7 bits apart: a clear margin, not a coin toss on blur
+    return mirror + 3 <= normal
+
+
+def _bch_format(data: int) -> int:
+    v = data << 10
+    for i in range(14, 9, -1):
+        if v & (1 << i):
+            v ^= 0x537 << (i - 10)
+    return ((data << 10) | v) ^ 0x5412
+
+
+_FORMAT_WORDS = tuple(_bch_format(d) for d in range(32))
+
+
+def _format_distance(word: int) -> int:
+    """Bits to flip to reach a valid (masked) format word."""
+    return min((word ^ v).bit_count() for v in _FORMAT_WORDS)
+
+
 def _fit_inverse_homography(
     px: np.ndarray, axis: np.ndarray, value: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -360,10 +427,15 @@ def make_detection(
     """A :class:`Detection` from decoder output, with refined corners when they fit."""
     if refine:
         r = refine_corners(grey, corners, modules)
+        best = r.corners if r.ok else corners
+        mirrored = is_mirrored(grey, best, modules)
         if r.ok:
-            return Detection(text, r.corners, r.quality, r.sigma_px, True, corners, modules)
-        return Detection(text, corners, r.quality, math.nan, False, corners, modules)
-    return Detection(text, corners, 0.0, math.nan, False, corners, modules)
+            return Detection(
+                text, r.corners, r.quality, r.sigma_px, True, corners, modules, mirrored
+            )
+        return Detection(text, corners, r.quality, math.nan, False, corners, modules, mirrored)
+    mirrored = is_mirrored(grey, corners, modules)
+    return Detection(text, corners, 0.0, math.nan, False, corners, modules, mirrored)
 
 
 def detect(

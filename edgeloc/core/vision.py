@@ -378,6 +378,15 @@ class VisionPipeline:
             except LandmarkError as exc:
                 rejections.append(Rejection(det.payload, Reject.PAYLOAD, str(exc)))
                 continue
+            if det.mirrored:
+                rejections.append(
+                    Rejection(
+                        det.payload,
+                        Reject.FACING_AWAY,
+                        "mirror-image code (printed or seen reversed)",
+                    )
+                )
+                continue
             try:
                 cam = self.camera_pose(det, depth, depth_registered)
             except PoseRejected as exc:
