@@ -465,22 +465,31 @@ class Lms200:
         return (self.baud, *(b for b in DETECT_ORDER if b != self.baud))
 
     def _detect_baud(self) -> Generator[None, None, int | None]:
-        for rate in self._detect_order():
-            self.link.set_baudrate(rate)
-            self.link.discard_input()
-            self._buf.clear()
-            self._seen_telegram = False
-            # short wait first: an idle LMS answers within milliseconds
-            quick = self.reply_timeout + self.link.transmission_delay(40)
-            reply = yield from self._request(
-                encode_stop_stream(), codec.MODE_REPLY, timeout=quick, retries=0
-            )
-            if reply is None and (self._seen_telegram or self._partial_frame()):
-                # it talks at this rate, but our reply queued behind its stream: wait longer
-                reply = yield from self._request(encode_stop_stream(), codec.MODE_REPLY)
-            if reply is not None:
-                log.debug("%s: LMS answers at %d Bd", self.device, rate)
-                return rate
+        """Find the LMS's rate: a quick pass (an idle LMS answers within milliseconds), then
+        a patient one, fastest rate first, long enough for a reply to queue behind a stream
+        telegram already on the wire (an LMS left streaming at an unknown rate)."""
+        quick = (self._detect_order(), False)
+        patient = ((500000, 38400, 19200, 9600), True)
+        for rates, wait_long in (quick, patient):
+            for rate in rates:
+                self.link.set_baudrate(rate)
+                self.link.discard_input()
+                self._buf.clear()
+                self._seen_telegram = False
+                wait = (
+                    self._reply_wait()
+                    if wait_long
+                    else self.reply_timeout + self.link.transmission_delay(40)
+                )
+                reply = yield from self._request(
+                    encode_stop_stream(), codec.MODE_REPLY, timeout=wait, retries=0
+                )
+                if reply is None and (self._seen_telegram or self._partial_frame()):
+                    # it talks at this rate, but our reply queued behind its stream
+                    reply = yield from self._request(encode_stop_stream(), codec.MODE_REPLY)
+                if reply is not None:
+                    log.debug("%s: LMS answers at %d Bd", self.device, rate)
+                    return rate
         return None
 
     def _partial_frame(self) -> bool:
