@@ -12,7 +12,13 @@ import pytest
 
 from edgeloc.drivers.hokuyo_urg import HokuyoUrg, Scan, UrgParams
 from edgeloc.drivers.hokuyo_urg_codec import TIMESTAMP_MODULUS, Reply
-from edgeloc.errors import DeviceTimeout, DeviceUnavailable, Disconnected, ProtocolError
+from edgeloc.errors import (
+    ConfigError,
+    DeviceTimeout,
+    DeviceUnavailable,
+    Disconnected,
+    ProtocolError,
+)
 from edgeloc.sim.emulators.base import FaultSpec
 from edgeloc.sim.emulators.content import box_room_ranges
 from edgeloc.sim.emulators.hokuyo_urg import UrgEmulator, make_emulator
@@ -362,3 +368,30 @@ def test_wire_length_for_transmission_delay() -> None:
         frame = encode_scan_reply(echo, b"99" if echo[:1] == b"M" else b"00", 5, [100] * n, width)
         scan = decode(frame)[1]
         assert isinstance(scan, Scan) and _wire_length(scan) == len(frame)
+
+
+def test_probe_prints_scan_summaries(capsys: pytest.CaptureFixture[str]) -> None:
+    from edgeloc.drivers.hokuyo_urg import main
+
+    assert main([_url(), "--scans", "2", "--cluster", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("URG-04LX(Hokuyo Automatic Co.,Ltd.) serial H0614967")
+    assert "switched to 2.0" in lines[0]
+    assert "341/341 valid" in lines[1] and "ahead  3.140 m" in lines[1]
+    assert lines[3].startswith("2 scans in")
+
+
+def test_probe_reports_errors_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from edgeloc.drivers.hokuyo_urg import main
+
+    assert main(["/dev/does-not-exist-urg", "--scans", "1"]) == 1
+    assert "no such port" in capsys.readouterr().err
+
+
+def test_emulate_command_finds_the_hokuyo_emulator() -> None:
+    from edgeloc.runtime.commands.emulate import available_devices
+
+    module = available_devices()["hokuyo"]
+    assert isinstance(module.make_emulator({"pose": "0.0,0.0,90.0", "baud": "115200"}), UrgEmulator)
+    with pytest.raises(ConfigError, match="unknown option"):
+        module.make_emulator({"bogus": "1"})
