@@ -150,12 +150,18 @@ def test_changes_show_up_in_scans_and_can_be_reverted():
 
 def test_range_source_for_the_emulators():
     sc = Scenario(room(), seed=0, autopilot=False)
-    source = sc.range_source("urg")
+    source = sc.range_source("urg", epoch=0.0)
     angles = np.radians([0.0, 90.0, -90.0])
     r1 = source(0.5, angles)
     assert sc.now == pytest.approx(0.5)  # it advanced the scenario
     assert r1 == pytest.approx([2.70, 1.95, 1.95], abs=0.1)  # σ = 1 % of the range
     assert (source(0.5, angles) == r1).all()  # same time, same noise
+    # an emulator on its own (e.g. monotonic) clock: the first call is "now"
+    aligned = sc.range_source("sick")
+    aligned(1000.0, angles)
+    assert sc.now == pytest.approx(0.5)
+    aligned(1000.5, angles)
+    assert sc.now == pytest.approx(1.0)
     with pytest.raises(ConfigError, match="no simulated laser"):
         sc.range_source("lidar")
 

@@ -424,26 +424,36 @@ class Scenario:
             self._odom_queue.clear()
         return out
 
-    def range_source(self, device: str) -> Callable[[float, np.ndarray], np.ndarray]:
+    def range_source(
+        self, device: str, *, epoch: float | None = None
+    ) -> Callable[[float, np.ndarray], np.ndarray]:
         """A ``source(now, angles) -> ranges`` for the laser emulators.
 
-        Advances the scenario to ``now`` if needed, then measures the given laser-frame
-        ``angles`` from where laser ``device`` is at ``now``: metres with the device's
-        noise, NaN where it would report no distance (all NaN during a dropout).
+        ``now`` is the caller's clock: simulated time is ``now - epoch``; by default the
+        first call's ``now`` is aligned with the scenario's current time (so an emulator on
+        a monotonic clock just works). The source advances the scenario to that time if
+        needed, then measures the given laser-frame ``angles`` from where laser ``device``
+        is: metres with the device's noise, NaN where it would report no distance (all NaN
+        during a dropout). Same time and angles give the same noise.
         """
         spec = self._spec(device)
         mount = self.mount_of(device)
+        offset = [None if epoch is None else -float(epoch)]
 
         def source(now: float, angles: np.ndarray) -> np.ndarray:
             angles = np.asarray(angles, dtype=np.float64)
             with self._lock:
-                self.advance_to(now)
-                if self.dropped(device, now):
+                if offset[0] is None:
+                    offset[0] = self.now - now
+                t = now + offset[0]
+                self.advance_to(t)
+                if self.dropped(device, t):
                     return np.full(angles.shape, np.nan)
-                pose = self._pose_at(np.array([min(now, self.now)]))[0]
+                pose = self._pose_at(np.array([min(t, self.now)]))[0]
+                segments = self._segments
             beams = _with_angles(spec, angles)
-            dist, cos_inc = laser_model.true_ranges(beams, mount, pose, self._segments)
-            rng = self._rng("source", _STREAM[device], 1, max(0, round(now * 1e6)))
+            dist, cos_inc = laser_model.true_ranges(beams, mount, pose, segments)
+            rng = self._rng("source", _STREAM[device], 1, max(0, round(t * 1e6)))
             return laser_model.measure(beams, dist, cos_inc, rng)[1]
 
         return source
@@ -659,3 +669,32 @@ def drive_route(
     return DriveResult(
         tuple(scenario.stops), scenario.now, dict(scenario.scan_counts), reports, finished
     )
+
+
+def benchmark(seed: int = 0, sim_seconds: float = 60.0, world: World | None = None) -> dict:
+    """CPU cost of simulating (for ``edgeloc bench``; not for unit tests).
+
+    Drives the default world's route for ``sim_seconds`` with both lasers, and again with
+    no lasers, and times single scans at the start pose. Returns CPU milliseconds per SICK
+    and URG scan, CPU seconds per simulated second with and without lasers, and the
+    real-time factor (simulated / CPU seconds) of the full simulation.
+    """
+    import time
+
+    from edgeloc.sim.world import load_world
+
+    world = world or load_world("default")
+    out: dict[str, float] = {}
+    for device in LASERS:
+        sc = Scenario(world, seed=seed, autopilot=False)
+        t0 = time.process_time()
+        for _ in range(200):
+            sc.scan_now(device)
+        out[f"{device}_scan_ms"] = (time.process_time() - t0) / 200 * 1000.0
+    for label, lasers in (("with_lasers", None), ("without_lasers", {})):
+        sc = Scenario(world, seed=seed, lasers=lasers)
+        t0 = time.process_time()
+        sc.advance(sim_seconds)
+        out[f"cpu_s_per_sim_s_{label}"] = (time.process_time() - t0) / sim_seconds
+    out["real_time_factor"] = 1.0 / out["cpu_s_per_sim_s_with_lasers"]
+    return out
