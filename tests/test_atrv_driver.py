@@ -28,7 +28,7 @@ from edgeloc.drivers.atrv_base import (
 )
 from edgeloc.errors import DeviceTimeout, DeviceUnavailable, Disconnected
 from edgeloc.sim.emulators import urlhandler
-from edgeloc.sim.emulators.atrv_base import AtrvBaseEmulator, OdometryErrorModel, make_emulator
+from edgeloc.sim.emulators.atrv_base import AtrvBaseEmulator, make_emulator, odometry_errors
 from edgeloc.sim.emulators.base import FaultSpec
 
 
@@ -416,19 +416,22 @@ def drive_emulator(em: AtrvBaseEmulator, v: float, seconds: float, dt: float = 0
 
 
 def test_emulator_error_model_is_seeded_and_realistic():
-    def five_metres(seed: int) -> float:
+    def five_metres(seed: int) -> tuple[float, float]:
         em = AtrvBaseEmulator(noise_seed=seed, failsafe=0)
         drive_emulator(em, 0.5, 10.3)
-        return em.distance / 90810 - em.true_pose[0], em.bearing - rflex.HOME_BEARING
+        measured = em.distance / 90810, (em.bearing - rflex.HOME_BEARING) / 37000
+        return measured[0] - em.true_pose[0], measured[1] - em.true_pose[2]
 
     a, b, c = five_metres(1), five_metres(1), five_metres(2)
     assert a == b and a != c
-    # 1 % scale error on ~5 m plus noise: a few cm long; the heading drifts a little
-    assert 0.02 < a[0] < 0.09
-    assert abs(a[1] / 37000) < math.radians(6)
-    perfect = AtrvBaseEmulator(errors=OdometryErrorModel().scaled(0.0))
-    drive_emulator(perfect, 0.5, 2.0)
-    assert perfect.bearing == rflex.HOME_BEARING
+    # edgeloc.sim.odometry: 1.5 % long plus noise (and rarely a slip): several cm on 5 m;
+    # the heading wanders by a degree or so
+    assert 0.03 < a[0] < 0.25 and 0.03 < c[0] < 0.25
+    assert abs(a[1]) < math.radians(6) and a[1] != 0
+    exact = AtrvBaseEmulator(errors=odometry_errors(0.0))
+    drive_emulator(exact, 0.5, 2.0)
+    assert exact.bearing == rflex.HOME_BEARING
+    assert exact.distance / 90810 == pytest.approx(exact.true_pose[0], abs=0.5 * 0.1 + 1e-6)
 
 
 def test_emulator_options_are_checked():

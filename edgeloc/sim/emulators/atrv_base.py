@@ -9,10 +9,10 @@ and axis mask, sonar on/off) and moves a simulated robot:
 * quirk (switchable, ``zero_ignored``): a translational speed of 0 is ignored, the axis
   keeps its last target; 1 tick/s is below the motors' dead band and does stop it;
 * failsafe: with no velocity command for ``failsafe`` seconds both axes ramp to 0;
-* the distance/bearing counters come from the true motion through an odometry error
-  model applied per report interval: the odometry motion model's α1…α4 noise
-  (rot←rot, rot←trans, trans←trans, trans←rot variances) plus systematic distance-scale
-  and rotation-scale errors and a heading drift per metre, all from one seeded generator;
+* the distance/bearing counters come from the true motion through the simulator's
+  odometry error model (:mod:`edgeloc.sim.odometry`: α1…α4 noise, distance and turn scale
+  errors, heading drift, occasional wheel slip), applied once per report interval as on
+  the real robot, from one seeded generator;
 * one MOT_SYSTEM_REPORT per axis in the mask every period (µs, as the drivers mean it),
   one SYS_STATUS reply per request, and with the sonar running a SONAR_REPORT per period
   with ranges to the walls of the box room (``edgeloc.sim.emulators.content``).
@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -38,6 +38,8 @@ from edgeloc.drivers import rflex_codec as rflex
 from edgeloc.errors import ConfigError
 from edgeloc.sim.emulators.base import DeviceEmulator, take_options
 from edgeloc.sim.emulators.content import DEFAULT_ROOM
+from edgeloc.sim.odometry import Increments, OdometryParams, corrupt_increments
+from edgeloc.sim.robot import integrate_arc
 
 DEVICE = "base"
 OPTIONS = (
@@ -70,39 +72,35 @@ SONAR_TICKS_PER_M = 1476.0
 SONAR_NO_ECHO = 32766
 
 
-@dataclass(frozen=True)
-class OdometryErrorModel:
-    """Odometry error per report interval (Δd metres, Δθ radians of true motion).
+def odometry_errors(factor: float = 1.0) -> OdometryParams:
+    """The simulator's default odometry errors, every term scaled by ``factor`` (0 = exact)."""
+    if factor == 0:
+        return OdometryParams.exact()
+    d = OdometryParams()
+    return replace(
+        d,
+        alpha1=d.alpha1 * factor,
+        alpha2=d.alpha2 * factor,
+        alpha3=d.alpha3 * factor,
+        alpha4=d.alpha4 * factor,
+        scale_error=d.scale_error * factor,
+        rotation_scale_error=d.rotation_scale_error * factor,
+        heading_drift=d.heading_drift * factor,
+        slip_rate=d.slip_rate * factor,
+    )
 
-    ``alpha`` are the odometry-motion-model variances (Thrun et al.; AMCL's alpha1…4):
-    rotation noise var = α1·Δθ² + α2·Δd², translation noise var = α3·Δd² + α4·Δθ².
-    Systematic: the distance reads ``1 + distance_scale`` times too long, rotation
-    ``1 + rotation_scale``, and the heading drifts ``heading_drift`` rad per metre.
+
+def measure(
+    dd: float, dth: float, errors: OdometryParams, rng: np.random.Generator
+) -> tuple[float, float]:
+    """What the counters register for a true arc of length ``dd`` turning ``dth``.
+
+    An arc is the odometry model's increment with ``rot1 = rot2 = dth / 2``; the counter
+    measures the arc length (what the wheels roll), so ``trans = dd``.
     """
-
-    alpha: tuple[float, float, float, float] = (0.01, 0.005, 0.01, 0.005)
-    distance_scale: float = 0.01
-    rotation_scale: float = 0.02
-    heading_drift: float = 0.002
-
-    def scaled(self, factor: float) -> OdometryErrorModel:
-        return replace(
-            self,
-            alpha=tuple(a * factor for a in self.alpha),  # type: ignore[arg-type]
-            distance_scale=self.distance_scale * factor,
-            rotation_scale=self.rotation_scale * factor,
-            heading_drift=self.heading_drift * factor,
-        )
-
-    def measure(self, dd: float, dth: float, rng: np.random.Generator) -> tuple[float, float]:
-        """What the odometry counts for a true step ``(dd, dth)``."""
-        a1, a2, a3, a4 = self.alpha
-        n_rot, n_trans = rng.standard_normal(2)
-        rot = dth * (1.0 + self.rotation_scale) + self.heading_drift * abs(dd)
-        rot += n_rot * math.sqrt(a1 * dth * dth + a2 * dd * dd)
-        trans = dd * (1.0 + self.distance_scale)
-        trans += n_trans * math.sqrt(a3 * dd * dd + a4 * dth * dth)
-        return trans, rot
+    half = np.array([0.5 * dth])
+    reported, _ = corrupt_increments(Increments(half, np.array([dd]), half), errors, rng)
+    return float(reported.trans[0]), float(reported.rot1[0] + reported.rot2[0])
 
 
 def _ramp(current: float, target: float, step: float) -> float:
@@ -122,7 +120,7 @@ class AtrvBaseEmulator(DeviceEmulator):
         failsafe: float = 1.0,
         zero_ignored: bool = True,
         stuffed: bool = True,
-        errors: OdometryErrorModel | None = None,
+        errors: OdometryParams | None = None,
         noise_seed: int = 0,
         battery: float = 26.5,
         distance_conversion: float = 90810.0,
@@ -134,7 +132,7 @@ class AtrvBaseEmulator(DeviceEmulator):
         self.failsafe = failsafe
         self.zero_ignored = zero_ignored
         self.stuffed = stuffed
-        self.errors = OdometryErrorModel() if errors is None else errors
+        self.errors = OdometryParams() if errors is None else errors
         self.battery = battery
         self.distance_conversion = distance_conversion
         self.angle_conversion = angle_conversion
@@ -273,14 +271,11 @@ class AtrvBaseEmulator(DeviceEmulator):
                 self.speed[axis] = _ramp(self.speed[axis], self.target[axis], self.accel[axis] * dt)
         v = self.speed[0] / self.distance_conversion
         w = self.speed[1] / self.angle_conversion
-        dd, dth = v * dt, w * dt
-        x, y, yaw = self.true_pose
-        heading = yaw + 0.5 * dth
-        self.true_pose = np.array(
-            [x + dd * math.cos(heading), y + dd * math.sin(heading), _wrap(yaw + dth)]
-        )
-        self._interval[0] += dd
-        self._interval[1] += dth
+        if v == 0.0 and w == 0.0:
+            return
+        self.true_pose = integrate_arc(self.true_pose, v, w, dt)
+        self._interval[0] += v * dt
+        self._interval[1] += w * dt
 
     @property
     def velocity(self) -> tuple[float, float]:
@@ -293,7 +288,7 @@ class AtrvBaseEmulator(DeviceEmulator):
         dd, dth = self._interval
         self._interval = [0.0, 0.0]
         if dd or dth:
-            trans, rot = self.errors.measure(dd, dth, self._rng)
+            trans, rot = measure(dd, dth, self.errors, self._rng)
             self.distance += trans * self.distance_conversion
             self.bearing += rot * self.angle_conversion
         ts = self._timestamp(now)
@@ -354,10 +349,6 @@ def box_ranges(
     return np.where(inside, np.minimum(tx, ty), np.nan)
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _float(options: Mapping[str, str], name: str, default: float) -> float:
     raw = options.get(name)
     if raw is None:
@@ -411,7 +402,7 @@ def make_emulator(options: Mapping[str, str]) -> AtrvBaseEmulator:
         failsafe=_float(options, "failsafe", 1.0),
         zero_ignored=_flag(options, "zero_ignored", True),
         stuffed=_flag(options, "stuff", True),
-        errors=OdometryErrorModel().scaled(noise),
+        errors=odometry_errors(noise),
         noise_seed=int(_float(options, "noise_seed", 0)),
         battery=_float(options, "battery", 26.5),
         counters=counters,
