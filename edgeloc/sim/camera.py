@@ -44,6 +44,7 @@ NEAR_M = 0.05  # polygons are clipped to this distance in front of the camera
 CODE_PX_PER_MODULE = 5  # resolution of the precomputed code sheets
 PAPER_REFLECTANCE = 0.9
 INK_REFLECTANCE = 0.05
+UNMODELLED_REFLECTANCE = 0.55  # where no ceiling patch is (wall tops): plain grey, no depth
 _METER_SIZE = (80, 60)  # auto-exposure metering grid
 _SHIFT = 4  # fixed-point bits for cv2.fillPoly (sub-pixel polygon edges)
 
@@ -318,6 +319,63 @@ def _motion_homography(
 # --------------------------------------------------------------------------- renderer
 
 
+@dataclass(frozen=True)
+class _PlaneGroup:
+    """Ceiling patches at one height with one texture: one warp paints them all."""
+
+    height_m: float
+    texture: str
+    polygons: tuple[np.ndarray, ...]  # (N, 3) map points each
+
+
+def _plane_groups(planes: Sequence[CeilingPlane]) -> list[_PlaneGroup]:
+    """Group patches by (height, texture), highest first so lower ones paint over them.
+
+    At equal heights a group is placed by its last member, so the later patch wins.
+    """
+    members: dict[tuple[float, str], list[int]] = {}
+    for i, plane in enumerate(planes):
+        members.setdefault((plane.height_m, plane.texture), []).append(i)
+    order = sorted(members.items(), key=lambda item: (-item[0][0], item[1][-1]))
+    return [
+        _PlaneGroup(
+            height,
+            texture,
+            tuple(
+                np.column_stack([planes[i].polygon, np.full(len(planes[i].polygon), height)])
+                for i in idx
+            ),
+        )
+        for (height, texture), idx in order
+    ]
+
+
+def _spheres(point_sets: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Centres ``(N, 3)`` and radii ``(N,)`` enclosing each point set."""
+    if not point_sets:
+        return np.zeros((0, 3)), np.zeros(0)
+    centres = np.array([p.mean(axis=0) for p in point_sets])
+    radii = np.array(
+        [np.linalg.norm(p - c, axis=1).max() for p, c in zip(point_sets, centres, strict=True)]
+    )
+    return centres, radii
+
+
+def _within_cone(
+    t_map_cam: np.ndarray, spheres: tuple[np.ndarray, np.ndarray], half_angle: float
+) -> np.ndarray:
+    """Which spheres reach into the cone of ``half_angle`` around the optical axis."""
+    centres, radii = spheres
+    if len(radii) == 0:
+        return np.zeros(0, bool)
+    d = centres - t_map_cam[:3, 3]
+    dist = np.linalg.norm(d, axis=1)
+    cos_axis = (d @ t_map_cam[:3, 2]) / np.maximum(dist, 1e-9)
+    angle = np.arccos(np.clip(cos_axis, -1.0, 1.0))
+    reach = np.arcsin(np.clip(radii / np.maximum(dist, 1e-9), 0.0, 1.0))
+    return (angle - reach < half_angle) | (dist <= radii)
+
+
 @dataclass
 class _CodeSheet:
     code: CeilingCode
@@ -378,7 +436,8 @@ class CameraRenderer:
         self._atlas = {
             k: fx.padded_atlas(fx.texture_atlas(k, int(tex_rng.integers(2**31)))) for k in kinds
         }
-        self._atlas_offset = [tex_rng.uniform(0, fx.ATLAS_PX, 2) for _ in scene.planes]
+        self._groups = _plane_groups(scene.planes)
+        self._atlas_offset = [tex_rng.uniform(0, fx.ATLAS_PX, 2) for _ in self._groups]
         fx_, fy_, cx, cy = m.rgb_intrinsics
         self._vignette = fx.vignetting(w, h, fx_, fy_, cx, cy, e.vignetting_power)
         self._sensor_gain = self._vignette * fx.bayer_gain(w, h, e.channel_gain)
@@ -391,10 +450,25 @@ class CameraRenderer:
         uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
         self._u, self._v = uu, vv
         self._sheets = [_code_sheet(c) for c in scene.codes]
-        self._planes = sorted(
-            range(len(scene.planes)), key=lambda i: -scene.planes[i].height_m
-        )  # highest first; stable sort keeps list order, so later/lower ones paint last
         self._light_corners = [light.corners() for light in scene.lights]
+        # view cones (image half-diagonal; glare canvas reaches half a frame further)
+        fx_, fy_, cx, cy = m.rgb_intrinsics
+        half_u, half_v = max(cx, w - cx) / fx_, max(cy, h - cy) / fy_
+        margin = math.radians(5.0)
+        self._cone_view = math.atan(math.hypot(half_u, half_v)) + margin
+        self._cone_glare = (
+            math.atan(math.hypot(half_u + w / 2 / fx_, half_v + h / 2 / fy_)) + margin
+        )
+        self._near_codes: list[int] = []
+        self._near_lights: list[int] = []
+        # bounding spheres for culling what is far outside the view
+        self._light_spheres = _spheres(self._light_corners)
+        self._code_spheres = _spheres(
+            [
+                sh.outline @ sh.code.T_map_landmark[:3, :3].T + sh.code.T_map_landmark[:3, 3]
+                for sh in self._sheets
+            ]
+        )
         # scratch buffers reused every frame
         self._radiance = np.empty((h, w), np.float32)
         self._work = np.empty((h, w), np.float32)
@@ -422,6 +496,12 @@ class CameraRenderer:
         t_map_cam = np.asarray(T_map_camera, dtype=np.float64)
         t_cam_map = se3_inverse(t_map_cam)
         v_cam, w_cam = _twist(t_map_cam, self._forward, linear_velocity, angular_velocity)
+        self._near_codes = np.flatnonzero(
+            _within_cone(t_map_cam, self._code_spheres, self._cone_view)
+        ).tolist()
+        self._near_lights = np.flatnonzero(
+            _within_cone(t_map_cam, self._light_spheres, self._cone_glare)
+        ).tolist()
         codes = self._codes_in_view(t_cam_map)
         rgb, lights, exposure = self._render_rgb(t_map_cam, t_cam_map, v_cam, w_cam, exposure_dt)
         depth = self._render_depth(t_map_cam @ self.model.T_rgb_depth)
@@ -440,7 +520,8 @@ class CameraRenderer:
     def _codes_in_view(self, t_cam_map: np.ndarray) -> tuple[CodeInView, ...]:
         w, h = self.model.width, self.model.height
         out = []
-        for i, sheet in enumerate(self._sheets):
+        for i in self._near_codes:
+            sheet = self._sheets[i]
             code = sheet.code
             t_cam_lm = t_cam_map @ code.T_map_landmark
             sheet_px = _polygon_pixels(self._K, t_cam_lm, sheet.outline)
@@ -473,35 +554,33 @@ class CameraRenderer:
         """Ceiling reflectance into the radiance buffer; returns the distance along the axis."""
         w, h = self.model.width, self.model.height
         rad = self._radiance
-        rad.fill(0.0)
+        rad.fill(UNMODELLED_REFLECTANCE)
         cam_z = t_map_cam[2, 3]
         axis_z = float(t_map_cam[2, 2])  # map z of the optical axis
         centre_dist = math.inf
-        for i in self._planes:
-            plane = self.scene.planes[i]
-            if plane.height_m <= cam_z + NEAR_M:
-                continue
-            pts = np.column_stack([plane.polygon, np.full(len(plane.polygon), plane.height_m)])
-            px = _polygon_pixels(self._K, t_cam_map, pts)
-            if not _touches(px, w, h):
+        for g, group in enumerate(self._groups):
+            if group.height_m <= cam_z + NEAR_M:
                 continue
             self._mask.fill(0)
-            _fill(self._mask, px, 1)
+            for polygon in group.polygons:
+                px = _polygon_pixels(self._K, t_cam_map, polygon)
+                if _touches(px, w, h):
+                    _fill(self._mask, px, 1)
             covered = cv2.countNonZero(self._mask)
             if covered == 0:
                 continue
-            hom = _plane_homography(self._K_inv, t_map_cam, plane.height_m)
-            self._warp_texture(i, plane.texture, hom)
+            hom = _plane_homography(self._K_inv, t_map_cam, group.height_m)
+            self._warp_texture(g, group.texture, hom)
             if covered == w * h:
                 rad[...] = self._work
             else:
                 cv2.copyTo(self._work, self._mask, rad)
             u0, v0 = self._K[0, 2], self._K[1, 2]
             if self._mask[int(v0), int(u0)] and axis_z > 1e-6:
-                centre_dist = (plane.height_m - cam_z) / axis_z
+                centre_dist = (group.height_m - cam_z) / axis_z
         return centre_dist
 
-    def _warp_texture(self, plane_index: int, kind: str, hom: np.ndarray) -> None:
+    def _warp_texture(self, group_index: int, kind: str, hom: np.ndarray) -> None:
         """Ceiling texture of one plane into the work buffer (atlas metres → pixels folded).
 
         The atlas is stored padded beyond one period, so after folding the view's
@@ -510,7 +589,7 @@ class CameraRenderer:
         """
         w, h = self.model.width, self.model.height
         s = 1.0 / fx.TEXTURE_RES_M
-        off = self._atlas_offset[plane_index]
+        off = self._atlas_offset[group_index]
         to_atlas = np.array([[s, 0.0, off[0]], [0.0, s, off[1]], [0.0, 0.0, 1.0]]) @ hom
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1.0]]) @ to_atlas.T
         xy = corners[:, :2] / corners[:, 2:3]
@@ -530,7 +609,8 @@ class CameraRenderer:
     def _paint_codes(self, t_cam_map: np.ndarray) -> None:
         w, h = self.model.width, self.model.height
         rad = self._radiance
-        for sheet in self._sheets:
+        for i in self._near_codes:
+            sheet = self._sheets[i]
             t_cam_lm = t_cam_map @ sheet.code.T_map_landmark
             px = _polygon_pixels(self._K, t_cam_lm, sheet.outline)
             if px is None or len(px) != 4 or not _touches(px, w, h):
@@ -549,19 +629,19 @@ class CameraRenderer:
             roi *= 1.0 - warped[..., 1]
             roi += warped[..., 0]
 
-    def _paint_lights(self, t_cam_map: np.ndarray) -> tuple[list[int], list[np.ndarray]]:
-        """Lights into the radiance buffer; returns indices in view and all projections."""
+    def _paint_lights(self, t_cam_map: np.ndarray) -> tuple[list[int], list[tuple[int, Any]]]:
+        """Lights into the radiance buffer: indices in view, projections of all near ones."""
         w, h = self.model.width, self.model.height
         in_view, projected = [], []
-        for i, corners in enumerate(self._light_corners):
-            px = _polygon_pixels(self._K, t_cam_map, corners)
-            projected.append(px)
+        for i in self._near_lights:
+            px = _polygon_pixels(self._K, t_cam_map, self._light_corners[i])
+            projected.append((i, px))
             if _touches(px, w - 1, h - 1):
                 _fill(self._radiance, px, float(self.scene.lights[i].brightness))
                 in_view.append(i)
         return in_view, projected
 
-    def _glare(self, projected: list[np.ndarray], lights: Sequence[CeilingLight]):
+    def _glare(self, projected: list[tuple[int, Any]]):
         """Bloom and veiling haze from lights in or near the view (full-size float32 or None).
 
         Computed on small canvases that extend half a frame beyond each image edge, so a
@@ -577,11 +657,10 @@ class CameraRenderer:
         ):
             canvas = np.zeros(((h + 2 * my) // scale, (w + 2 * mx) // scale), np.float32)
             drawn = False
-            for px, light in zip(projected, lights, strict=True):
+            for i, px in projected:
                 if _touches(px, w, h, margin=min(mx, my)):
-                    _fill(
-                        canvas, (px + np.array([mx, my])) / scale, max(light.brightness - 1.0, 0.0)
-                    )
+                    excess = max(self.scene.lights[i].brightness - 1.0, 0.0)
+                    _fill(canvas, (px + np.array([mx, my])) / scale, excess)
                     drawn = True
             if not drawn:
                 return None
@@ -639,7 +718,7 @@ class CameraRenderer:
         if self.scene.ambient != 1.0:
             rad *= np.float32(self.scene.ambient)
         lights, projected = self._paint_lights(t_cam_map)
-        glare = self._glare(projected, self.scene.lights) if self.scene.lights else None
+        glare = self._glare(projected) if projected else None
         exposure_s, gain, scale = self._expose(glare, exposure_dt)
         self._motion_blur(v_cam, w_cam, exposure_s, dist)
         sigma = fx.psf_sigma(e, dist)
@@ -684,23 +763,22 @@ class CameraRenderer:
         denom += np.float32(c)
         num = self._work2
         num.fill(0.0)
-        planes_seen = 0
-        for i in self._planes:
-            plane = self.scene.planes[i]
-            if plane.height_m <= cam_z + NEAR_M:
+        seen: list[float] = []
+        for group in self._groups:
+            if group.height_m <= cam_z + NEAR_M:
                 continue
-            pts = np.column_stack([plane.polygon, np.full(len(plane.polygon), plane.height_m)])
-            px = _polygon_pixels(self._Kd, t_depth_map, pts)
-            if _touches(px, w, h):
-                _fill(num, px, plane.height_m - cam_z)
-                planes_seen += 1
+            for polygon in group.polygons:
+                px = _polygon_pixels(self._Kd, t_depth_map, polygon)
+                if _touches(px, w, h):
+                    _fill(num, px, group.height_m - cam_z)
+                    seen.append(group.height_m - cam_z)
         np.maximum(denom, np.float32(1e-6), out=denom)  # rays pointing down: beyond range
         depth_m = np.divide(num, denom, out=num)
         holes = np.zeros((h, w), bool)
-        if planes_seen > 1:
-            shadow = fx.shadow_mask(depth_m, m.depth_intrinsics[0], e.projector_baseline_m)
-            if shadow is not None:
-                holes |= shadow
+        if len(seen) > 1 and max(seen) - min(seen) > fx.SHADOW_STEP_M:
+            parallax = m.depth_intrinsics[0] * abs(e.projector_baseline_m)
+            width = math.ceil(parallax * (1.0 / min(seen) - 1.0 / max(seen)))
+            holes |= fx.shadow_mask(depth_m, width, e.projector_baseline_m > 0)
         self._depth_holes_lights_and_ink(t_depth_map, holes)
         raw = self._quantiser.continuous_raw(depth_m, self._index, self._radiance)
         raw += fx.coarse_noise(self._rng, h, w, e.depth_coarse_cell_px) * np.float32(
@@ -720,17 +798,18 @@ class CameraRenderer:
         w, h = m.width, m.height
         mask = self._mask
         mask.fill(0)
-        for light, corners in zip(self.scene.lights, self._light_corners, strict=True):
-            if light.brightness < e.light_hole_brightness:
+        for i in self._near_lights:
+            if self.scene.lights[i].brightness < e.light_hole_brightness:
                 continue
-            px = _polygon_pixels(self._Kd, t_depth_map, corners)
+            px = _polygon_pixels(self._Kd, t_depth_map, self._light_corners[i])
             if _touches(px, w, h):
                 _fill(mask, px, 1)
         if e.light_hole_margin_px > 0 and mask.any():
             k = 2 * e.light_hole_margin_px + 1
             mask[...] = cv2.dilate(mask, np.ones((k, k), np.uint8))
         if e.ink_hole_probability > 0:
-            for sheet in self._sheets:
+            for i in self._near_codes:
+                sheet = self._sheets[i]
                 t_d_lm = t_depth_map @ sheet.code.T_map_landmark
                 px = _polygon_pixels(self._Kd, t_d_lm, sheet.outline)
                 if px is None or len(px) != 4 or not _touches(px, w, h):

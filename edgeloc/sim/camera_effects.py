@@ -242,28 +242,25 @@ def coarse_noise(
     return up[oy : oy + height, ox : ox + width] * np.float32(1.0 / 0.67)
 
 
-def shadow_mask(depth_m: F32, fx: float, baseline_m: float, threshold_m: float = 0.04):
+SHADOW_STEP_M = 0.04  # depth steps smaller than this cast no visible shadow
+
+
+def shadow_mask(depth_m: F32, width_px: int, projector_on_plus_x: bool) -> NDArray[np.bool_]:
     """Far-surface pixels the IR projector cannot light, next to a nearer surface.
 
-    A near edge throws a shadow ``fx * |b| * (1/z_near - 1/z_far)`` pixels wide onto the
-    far surface, on the side away from the projector: ``baseline_m > 0`` puts the
-    projector on the image's +x side (shadow left of near things), ``< 0`` on its -x side
-    (shadow right of them, as in the real libfreenect frame, see docs/sim-camera.md).
-    Returns None when the view has no depth step.
+    A near edge throws a shadow ``fx * |b| * (1/z_near - 1/z_far)`` pixels wide (the
+    caller's ``width_px``) onto the far surface, on the side away from the projector:
+    left of near things if the projector is on the image's +x side, right of them
+    otherwise (as in the real libfreenect frame, see docs/sim-camera.md). Depth <= 0 is
+    "no surface" and casts nothing.
     """
-    finite = np.where(np.isfinite(depth_m), depth_m, np.float32(1e3))
-    near_far = finite[finite < 1e3]
-    if near_far.size == 0:
-        return None
-    zmin, zmax = float(near_far.min()), float(near_far.max())
-    if not (zmax - zmin > threshold_m):
-        return None
-    width = max(1, math.ceil(fx * abs(baseline_m) * (1.0 / zmin - 1.0 / zmax)))
-    kernel = np.ones((1, width + 1), np.uint8)
-    # erode = running minimum: over [u, u + width] (anchor left) or [u - width, u] (right)
-    anchor = (0, 0) if baseline_m > 0 else (width, 0)
-    nearest = cv2.erode(finite, kernel, anchor=anchor, borderType=cv2.BORDER_REPLICATE)
-    return (finite - nearest) > threshold_m
+    far = np.where(depth_m > 0, depth_m, np.float32(1e3))
+    kernel = np.ones((1, max(1, width_px) + 1), np.uint8)
+    # erode = running minimum over [u, u + width] (anchor left) or [u - width, u] (right)
+    anchor = (0, 0) if projector_on_plus_x else (kernel.shape[1] - 1, 0)
+    nearest = cv2.erode(far, kernel, anchor=anchor, borderType=cv2.BORDER_REPLICATE)
+    far -= nearest
+    return far > SHADOW_STEP_M
 
 
 # --------------------------------------------------------------------------- statistics
