@@ -9,6 +9,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edgeloc.drivers.hokuyo_urg import HokuyoUrg, Scan, UrgParams
 from edgeloc.drivers.hokuyo_urg_codec import TIMESTAMP_MODULUS, Reply
@@ -395,3 +397,14 @@ def test_emulate_command_finds_the_hokuyo_emulator() -> None:
     assert isinstance(module.make_emulator({"pose": "0.0,0.0,90.0", "baud": "115200"}), UrgEmulator)
     with pytest.raises(ConfigError, match="unknown option"):
         module.make_emulator({"bogus": "1"})
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.binary(max_size=200), st.sampled_from(["1.1", "2.0"]))
+def test_emulator_survives_any_host_bytes(data: bytes, scip: str) -> None:
+    """Garbage from the host (wrong baud, line noise) never crashes the firmware."""
+    e = UrgEmulator(scip=scip)
+    e.receive(data, 0.0)
+    e.receive(b"\nQT\n", 0.01)
+    out = e.transmit(0.5)
+    assert out.endswith(b"\n\n") or out == b""

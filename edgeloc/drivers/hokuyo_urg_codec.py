@@ -150,6 +150,11 @@ class Scan:
     def valid(self) -> NDArray[np.bool_]:
         return self.codes < 0
 
+    @property
+    def stamp(self) -> float:
+        """Host time the sensor began sending the scan (same meaning as the SICK's)."""
+        return self.host_time
+
 
 Message = Reply | Scan
 

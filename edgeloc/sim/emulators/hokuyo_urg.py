@@ -87,6 +87,11 @@ class _Request:
     stream: bool = True
 
 
+def _is_number(text: str) -> bool:
+    """ASCII digits only (str.isdigit also accepts '²' and other Unicode digits)."""
+    return bool(re.fullmatch(r"[0-9]+", text))
+
+
 def raw_from_ranges(ranges_m: NDArray[np.floating]) -> NDArray[np.int64]:
     """Metres for all 769 steps → what the URG-04LX reports (mm, or an error code)."""
     r = np.asarray(ranges_m, dtype=np.float64)
@@ -235,7 +240,7 @@ class UrgEmulator(DeviceEmulator):
         elif line == "V":
             info = "\n".join(f"{k}:{v}" for k, v in VERSION).replace("SCIP 2.0", "SCIP 1.1")
             self._send(f"V\n0\n{info}\n\n".encode("latin-1"), now)
-        elif line[:1] == "G" and re.fullmatch(r"G\d{8}", line):
+        elif line[:1] == "G" and re.fullmatch(r"G[0-9]{8}", line):
             first, last, cluster = int(line[1:4]), int(line[4:7]), int(line[7:9])
             if first > last or last > codec.MAX_STEP:
                 self._send(f"{line}\n1\n\n".encode("latin-1"), now)
@@ -315,8 +320,8 @@ class UrgEmulator(DeviceEmulator):
             self._reply(line, "01", now=now)
 
     def _bit_rate(self, line: str, args: str, tag: str, now: float) -> None:
-        if not re.fullmatch(r"\d{6}", args) or int(args) not in SS_RATES:
-            self._reply(line, "01" if not args.isdigit() else "02", now=now)
+        if not re.fullmatch(r"[0-9]{6}", args) or int(args) not in SS_RATES:
+            self._reply(line, "02" if _is_number(args) else "01", now=now)
             return
         rate = int(args)
         if self.usb:  # accepted, but only the RS-232 port would change (SPEC p16)
@@ -330,7 +335,7 @@ class UrgEmulator(DeviceEmulator):
         )
 
     def _motor(self, line: str, args: str, tag: str, now: float) -> None:
-        ok = re.fullmatch(r"\d{2}", args) and (int(args) <= 10 or args == "99")
+        ok = re.fullmatch(r"[0-9]{2}", args) and (int(args) <= 10 or args == "99")
         self._reply(line, "00" if ok else "01", now=now)
 
     def _scan_request(self, line: str, args: str, tag: str, now: float) -> None:
@@ -343,7 +348,7 @@ class UrgEmulator(DeviceEmulator):
             return
         fields = (params[0:4], params[4:8], params[8:10])
         for status, text in zip(("01", "02", "03"), fields, strict=True):
-            if not text.isdigit():
+            if not _is_number(text):
                 self._reply(line, status, now=now)
                 return
         if len(params) > need:
@@ -376,10 +381,10 @@ class UrgEmulator(DeviceEmulator):
                 )
             )
             return
-        if not params[10].isdigit():
+        if not _is_number(params[10]):
             self._reply(line, "06", now=now)
             return
-        if not params[11:13].isdigit():
+        if not _is_number(params[11:13]):
             self._reply(line, "07", now=now)
             return
         count = int(params[11:13])
