@@ -271,3 +271,13 @@ def test_cli_render_under_a_landmark_and_map(tmp_path, capsys):
     assert "exactly one of --pose" in capsys.readouterr().err
     assert main(["sim", "map", "-o", str(tmp_path / "map.yaml")]) == 0
     assert (tmp_path / "map.pgm").stat().st_size > 500 * 300
+
+
+def test_steering_by_a_believed_pose_stops_where_the_belief_says():
+    world = room()
+    sc = Scenario(world, seed=0, lasers={}, autopilot=False)
+    # a localizer that is 0.2 m off in x: the robot stops 0.2 m short in truth
+    sc.follow_route(steer_by=lambda: sc.true_pose + np.array([0.2, 0.0, 0.0]))
+    result = drive_route(sc, max_time=60)
+    assert result.finished
+    assert sc.stops[0].true_pose[:2] == pytest.approx([1.3, 0.0], abs=0.05)

@@ -192,6 +192,7 @@ class Scenario:
         self.odom_origin = start_pose.copy()
         self.base = SkidSteerBase(self.base_params, start_pose)
         self.follower: WaypointFollower | None = None
+        self._steer_by: Callable[[], Sequence[float]] | None = None
         if autopilot:
             self.follow_route(laps)
         self._manual = (0.0, 0.0)
@@ -244,10 +245,18 @@ class Scenario:
             **kwargs,
         )
 
-    def follow_route(self, laps: int = 1) -> None:
-        """Hand the base to the built-in waypoint follower for ``laps`` laps of the route."""
+    def follow_route(
+        self, laps: int = 1, steer_by: Callable[[], Sequence[float]] | None = None
+    ) -> None:
+        """Hand the base to the built-in waypoint follower for ``laps`` laps of the route.
+
+        ``steer_by`` returns the map pose the robot *believes* it has (e.g. the localizer's
+        estimate); the follower then drives by it, as the paper's robot did, and the stops
+        record where the robot truly came to rest. Default: steer by the true pose.
+        """
         route = [(wp.via, wp.at, wp.dwell_s) for wp in self.world.route]
         self.follower = WaypointFollower.for_route(route, self.base_params, laps)
+        self._steer_by = steer_by
         self._seen_arrivals = 0
 
     def command_velocity(self, v: float, w: float) -> None:
@@ -330,7 +339,8 @@ class Scenario:
     def _step(self) -> None:
         base = self.base
         if self.follower is not None:
-            v_cmd, w_cmd = self.follower.command(base.pose, base.v, self.now)
+            believed = base.pose if self._steer_by is None else np.asarray(self._steer_by())
+            v_cmd, w_cmd = self.follower.command(believed, base.v, self.now)
         else:
             v_cmd, w_cmd = self._manual
         base.step(v_cmd, w_cmd, self.dt)
