@@ -314,7 +314,7 @@ def test_unexpected_error_inside_poll_stops_the_robot(sim, monkeypatch):
 
 
 def test_garbled_line_keeps_odometry_and_counts_errors(sim):
-    url = "rflex://garble?noise=0&garble=0.003&seed=4"
+    url = "rflex://garble?noise=0&garble=0.003&drop=0.001&seed=4"
     with open_base(url, sim, release_brake=True) as base:
         em = emulator(url)
         odo = odometry(run(base, sim, 5.0, command=(0.3, 0.0)))
