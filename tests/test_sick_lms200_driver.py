@@ -351,3 +351,27 @@ def test_emulate_command_and_probe_by_hand(tmp_path: Path) -> None:
             _, err = emulate.communicate(timeout=10)
     assert emulate.returncode == 0, err
     assert not link.exists()
+
+
+def test_emulate_arguments_build_the_device() -> None:
+    from edgeloc.errors import ConfigError
+    from edgeloc.runtime.cli import build_parser
+    from edgeloc.runtime.commands import emulate
+
+    def build(*argv: str):
+        return emulate.build(build_parser().parse_args(["emulate", "sick", *argv]))
+
+    dev, faults = build(
+        "--baud", "38400", "--faults", "garble=0.01&boot=1", "--pose", "0", "0", "90"
+    )
+    assert dev.baudrate == 38400 and dev.boot_delay == 1.0 and faults.garble_rate == 0.01
+    ahead = dev.source(0.0, np.array([0.0]))  # facing +y in the 8 x 5 m room: the wall at 2.5
+    np.testing.assert_allclose(ahead, [2.5])
+    with pytest.raises(ConfigError, match="--drive needs a --world"):
+        build("--drive")
+    with pytest.raises(ConfigError, match=r"unknown option\(s\) bogus"):
+        build("--faults", "bogus=1")
+    dev, _ = build("--world", "default")
+    ranges = dev.source(0.0, codec.scan_angles(361).astype(np.float64))
+    finite = ranges[np.isfinite(ranges)]
+    assert finite.size > 300 and finite.min() > 0.0 and finite.max() < 40.0

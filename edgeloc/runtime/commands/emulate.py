@@ -9,11 +9,14 @@ import signal
 import sys
 import threading
 from types import ModuleType
+from typing import Any
 
 HELP = "serve an emulated device (sick, hokuyo, base…) on a /dev/pts tty until Ctrl-C"
 
 EMULATOR_PACKAGE = "edgeloc.sim.emulators"
 DEVICE_MODULES = ("sick_lms200", "hokuyo_urg", "atrv_base")
+LASER_IN_SIM = {"sick": "sick", "hokuyo": "urg"}  # emulate name → edgeloc.sim laser name
+BOX_ROOM = "box"
 
 
 def available_devices() -> dict[str, ModuleType]:
@@ -38,15 +41,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("device", metavar="DEVICE", help=f"one of: {', '.join(_device_names())}")
     p.add_argument(
         "--world",
-        default="default",
-        help="world the lasers see; only the built-in box room (8 x 5 m) exists so far",
+        default=BOX_ROOM,
+        help="what the lasers see: 'box' (default: an empty 8 x 5 m room, static) or a "
+        "simulator world by name ('default') or TOML path, seen from the robot's mount",
     )
     p.add_argument(
         "--pose",
         nargs=3,
         type=float,
         metavar=("X", "Y", "YAW"),
-        help="sensor pose in the room: metres, metres, degrees (box room centred at 0,0)",
+        help="metres, metres, degrees: the sensor in the box room (centred at 0,0), or the "
+        "robot in a --world (default: the world's start)",
+    )
+    p.add_argument(
+        "--drive",
+        action="store_true",
+        help="with --world: the robot drives the world's route (the scans change)",
     )
     p.add_argument("--baud", type=int, help="baud rate the device powers up at")
     p.add_argument(
@@ -63,24 +73,52 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def build(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The emulator and fault spec the arguments describe (ConfigError if they cannot)."""
+    import inspect
+
     from edgeloc.errors import ConfigError
     from edgeloc.sim.emulators.base import FaultSpec, parse_query
-    from edgeloc.sim.emulators.pty import PtyServer
 
     devices = available_devices()
     module = devices.get(args.device)
     if module is None:
         raise ConfigError(f"unknown device {args.device!r}; available: {', '.join(devices)}")
-    if args.world != "default":
-        raise ConfigError(f"--world {args.world!r}: only the default box room exists so far")
     faults, options = FaultSpec.from_options(parse_query(args.faults))
-    if args.pose is not None:
-        options["pose"] = ",".join(repr(v) for v in args.pose)
     if args.baud is not None:
         options["baud"] = str(args.baud)
-    emulator = module.make_emulator(options)
+    if args.world == BOX_ROOM:
+        if args.drive:
+            raise ConfigError("--drive needs a --world to drive in")
+        if args.pose is not None:
+            options["pose"] = ",".join(repr(v) for v in args.pose)
+        return module.make_emulator(options), faults
+    if "source" not in inspect.signature(module.make_emulator).parameters:
+        raise ConfigError(f"--world: the {args.device} emulator takes no range source")
+    return module.make_emulator(options, source=_world_source(args)), faults
 
+
+def _world_source(args: argparse.Namespace) -> Any:
+    import math
+
+    from edgeloc.errors import ConfigError
+    from edgeloc.sim.scenario import Scenario
+    from edgeloc.sim.world import load_world
+
+    laser = LASER_IN_SIM.get(args.device)
+    if laser is None:
+        raise ConfigError(f"--world: {args.device} is not a laser")
+    start = None
+    if args.pose is not None:
+        start = (args.pose[0], args.pose[1], math.radians(args.pose[2]))
+    scenario = Scenario(load_world(args.world), start=start, autopilot=args.drive)
+    return scenario.range_source(laser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from edgeloc.sim.emulators.pty import PtyServer
+
+    emulator, faults = build(args)
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:

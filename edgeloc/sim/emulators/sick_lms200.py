@@ -298,10 +298,13 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
 OPTIONS = ("baud", "boot", "pose", "units", "variant", "stream", "config_delay")
 
 
-def make_emulator(options: Mapping[str, str]) -> SickLms200Emulator:
+def make_emulator(
+    options: Mapping[str, str], source: RangeSource | None = None
+) -> SickLms200Emulator:
     """Build from URL/CLI options: ``baud`` (power-on rate, stored as permanent),
     ``boot`` (s), ``pose`` (x,y,yaw° in the box room), ``units`` (cm|mm), ``variant``
-    (e.g. ``180/0.5``), ``stream`` (1: streams from power-on), ``config_delay`` (s)."""
+    (e.g. ``180/0.5``), ``stream`` (1: streams from power-on), ``config_delay`` (s).
+    ``source`` (e.g. from ``edgeloc.sim``) replaces the box room."""
     opts = take_options(options, OPTIONS, DEVICE)
     try:
         baud = int(opts.get("baud", 9600))
@@ -314,7 +317,10 @@ def make_emulator(options: Mapping[str, str]) -> SickLms200Emulator:
     units = opts.get("units", "cm")
     if units not in ("cm", "mm"):
         raise ConfigError(f"sick emulator: units must be cm or mm, got {units!r}")
-    source = box_room_source(_parse_pose(opts["pose"])) if "pose" in opts else None
+    if "pose" in opts:
+        if source is not None:
+            raise ConfigError("sick emulator: pose is for the box room, not with a source")
+        source = box_room_source(_parse_pose(opts["pose"]))
     return SickLms200Emulator(
         source,
         power_on_baud=baud,
