@@ -154,6 +154,8 @@ def test_scip1_reply() -> None:
     assert n == len(SCIP1_SWITCH)
     assert isinstance(reply, Reply) and reply.scip1 and reply.status == "0"
     assert reply.command == "SCIP2.0"
+    _, g = decode(b"G04472501\n0\nCBCB\n\n")
+    assert isinstance(g, Reply) and g.command == "G" and g.lines == ("CBCB",)
 
 
 # ------------------------------------------------------------------------------ encoders

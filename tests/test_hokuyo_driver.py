@@ -408,3 +408,16 @@ def test_emulator_survives_any_host_bytes(data: bytes, scip: str) -> None:
     e.receive(b"\nQT\n", 0.01)
     out = e.transmit(0.5)
     assert out.endswith(b"\n\n") or out == b""
+
+
+def test_device_going_silent_mid_stream_is_counted_and_reported(pty_device) -> None:
+    server = pty_device(UrgEmulator())
+    with HokuyoUrg(_params(server.port)) as urg:
+        urg.read(1.0)
+        server.line.faults.spec = FaultSpec(silent=True)  # stuck firmware: no byte any more
+        assert _collect(urg, 0.5, lambda _: urg.counters.timeouts > 0) == []
+        with pytest.raises(DeviceTimeout, match="no answer to QT"):
+            urg.read(0.5)  # the cause names the restart that keeps failing
+        server.line.faults.spec = FaultSpec()  # it recovers: so does the driver
+        urg.read(1.5)
+        assert urg.counters.reconnects >= 1

@@ -86,7 +86,10 @@ class Reply:
     def command(self) -> str:
         """The command the reply answers: ``"VV"``, ``"MD"``, ``"SCIP2.0"``, ``"V"`` …"""
         name = self.echo.split(";", 1)[0]
-        return name if name.startswith("SCIP") or len(name) < 2 else name[:2]
+        if name.startswith("SCIP"):
+            return name
+        letters = re.match(r"%?[A-Z]{1,2}", name)  # SCIP 1.1 commands are one letter
+        return letters.group() if letters else name
 
     @property
     def scip1(self) -> bool:
