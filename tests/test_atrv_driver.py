@@ -490,3 +490,14 @@ def test_driver_survives_arbitrary_input(chunks):
         assert any(isinstance(m, Odometry) for m in messages)
     finally:
         base.close()
+
+
+def test_controller_power_cycle_is_recovered(sim):
+    url = "rflex://power?noise=0"
+    with open_base(url, sim, report_timeout=0.5) as base:
+        run(base, sim, 0.5)
+        emulator(url).power_cycle(sim())  # forgets the report request, brake back on
+        after = run(base, sim, 1.5)
+        assert base.counters.timeouts == 1  # noticed the silence, reopened, re-initialised
+        assert len(odometry(after[-10:])) >= 5
+        assert emulator(url).period_us == 100_000
