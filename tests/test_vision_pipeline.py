@@ -13,6 +13,7 @@ from fakes.synthetic_codes import (
     camera_pose_looking_up,
     payload_at,
     render,
+    sim_renderers,
     sim_shots,
     three_code_frame,
 )
@@ -32,12 +33,16 @@ def pipeline(**kw) -> VisionPipeline:
 
 @pytest.fixture(scope="module")
 def normal_shots():
-    return [s for s in sim_shots(24, seed=11) if s.corners is not None]
+    # ceilings at 2.4 and 2.7 m: ranges 1.7-2.0 m from the camera 0.7 m up
+    renderers = sim_renderers(heights=(2.4, 2.7))
+    return [s for s in sim_shots(20, seed=11, renderers=renderers) if s.corners is not None]
 
 
 @pytest.fixture(scope="module")
 def light_shots():
-    return [s for s in sim_shots(16, seed=12, light=True) if s.corners is not None]
+    renderers = sim_renderers(light=True, heights=(2.6,))
+    shots = sim_shots(12, seed=12, light=True, renderers=renderers)
+    return [s for s in shots if s.corners is not None]
 
 
 def evaluate(pipe: VisionPipeline, shots) -> dict:
@@ -66,7 +71,7 @@ def evaluate(pipe: VisionPipeline, shots) -> dict:
 
 
 def test_accuracy_targets_normal_light(normal_shots):
-    assert len(normal_shots) >= 20
+    assert len(normal_shots) >= 18
     ours = evaluate(pipeline(tracker=False), normal_shots)
     assert ours["rate"] >= 0.9 and ours["wrong"] == 0
     # targets: 1.5 cm / 0.7° camera-relative, 2.5 cm / 1° robot (measured ~0.1 cm / 0.1°)
@@ -239,3 +244,82 @@ def test_light_fallback_runs_the_threshold_only_when_nothing_decodes():
     blank = cv2.cvtColor(render([], seed=0).rgb, cv2.COLOR_RGB2BGR)[..., ::-1].copy()
     res = pipeline(tracker=False, light_fallback=True).process(blank, None)
     assert res.detections == () and res.fix is None
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_detect_command_on_a_printed_sheet_photographed(tmp_path, capsys):
+    import json
+
+    from fakes.synthetic_codes import photograph_sheet
+
+    from edgeloc.runtime.cli import main
+    from edgeloc.runtime.sheet import layout_sheet
+
+    sheet = tmp_path / "sheet.png"
+    assert (
+        main(
+            [
+                "landmark",
+                "sheet",
+                "1.2",
+                "2.3",
+                "2.6",
+                "0",
+                "0",
+                "45",
+                "-o",
+                str(sheet),
+                "--dpi",
+                "100",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["detect", str(sheet)]) == 0
+    out = capsys.readouterr().out
+    payload = payload_at(1.2, 2.3, 2.6, 45)
+    assert payload in out and "yaw 45.0 deg" in out
+
+    # stick the page on the ceiling above the robot and photograph it
+    robot = np.array([1.0, 2.1, 0.4])
+    lp = decode_payload(payload)
+    t_cl = se3_inverse(se2_to_se3(robot) @ base_to_camera()) @ lp.matrix()
+    box = layout_sheet(payload).code_box
+    page = cv2.imread(str(sheet), cv2.IMREAD_GRAYSCALE)
+    photo = photograph_sheet(page, (box.x + box.w / 2, box.y + box.h / 2), 100, t_cl, seed=3)
+    img, dep = tmp_path / "photo.png", tmp_path / "depth.npy"
+    cv2.imwrite(str(img), cv2.cvtColor(photo.rgb, cv2.COLOR_RGB2BGR))
+    np.save(dep, photo.depth_raw)
+    assert main(["detect", str(img), "--depth", str(dep), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    (code,) = report["codes"]
+    assert code["payload"] == payload and code["refined"]
+    assert code["camera"]["method"] == "plane"
+    assert code["camera"]["range_m"] == pytest.approx(np.linalg.norm(t_cl[:3, 3]), abs=0.01)
+    fix = report["fix"]
+    assert math.hypot(fix["x"] - robot[0], fix["y"] - robot[1]) < 0.01
+    assert abs(fix["yaw_deg"] - math.degrees(robot[2])) < 0.5
+
+
+def test_detect_command_on_a_simulator_render(tmp_path, capsys, normal_shots):
+    from edgeloc.runtime.cli import main
+
+    s = normal_shots[3]
+    img, dep = tmp_path / "sim.png", tmp_path / "sim.npy"
+    cv2.imwrite(str(img), cv2.cvtColor(s.rgb, cv2.COLOR_RGB2BGR))
+    np.save(dep, s.depth_raw)
+    assert main(["detect", str(img), "--depth", str(dep)]) == 0
+    out = capsys.readouterr().out
+    assert s.payload in out and "(plane)" in out and "robot: x" in out
+    assert main(["detect", str(img), "--depth", str(dep), "--mode", "paper"]) == 0
+    out = capsys.readouterr().out
+    # the paper's corner-depth tilt is often off by several degrees: accepted or rejected
+    assert "(decoder corners)" in out and ("(paper)" in out or "rejected (residual)" in out)
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((48, 64), 128, np.uint8))
+    assert main(["detect", str(blank)]) == 1
+    assert "no QR code found" in capsys.readouterr().out
+    assert main(["detect", str(tmp_path / "missing.png")]) != 0

@@ -293,3 +293,68 @@ def sim_shots(n: int, seed: int = 0, light: bool = False, renderers=None):
             )
         )
     return shots
+
+
+def photograph_sheet(
+    page: np.ndarray,
+    code_centre_mm: tuple[float, float],
+    dpi: float,
+    T_camera_landmark: np.ndarray,
+    camera: CameraModel | None = None,
+    *,
+    seed: int = 0,
+    blur_sigma: float = 0.7,
+    noise_sigma: float = 2.0,
+) -> SyntheticFrame:
+    """A printed sheet image (grey, as ``edgeloc landmark sheet`` writes it) stuck on the
+    ceiling and photographed: the whole page, arrow and text included, warped into the
+    real ceiling frame. ``code_centre_mm`` is the symbol centre on the page."""
+    camera = camera or CameraModel()
+    rng = np.random.default_rng(seed)
+    background, _ = kinect_frame("ceiling")
+    img = background.astype(np.float32)
+    h, w = img.shape[:2]
+    px = dpi / 25.4
+    page_from_landmark = np.array(
+        [
+            [1000.0 * px, 0.0, code_centre_mm[0] * px - 0.5],
+            [0.0, 1000.0 * px, code_centre_mm[1] * px - 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    t = T_camera_landmark
+    image_from_landmark = camera.rgb.matrix() @ np.column_stack([t[:3, 0], t[:3, 1], t[:3, 3]])
+    # pre-shrink the page to about the super-sampled pixel size (a warp does not average)
+    super_mm = 1000.0 * float(t[2, 3]) / camera.rgb.fx / SUPERSAMPLE
+    k = max(1, int(super_mm * px))
+    if k > 1:
+        page = cv2.resize(
+            page, (page.shape[1] // k, page.shape[0] // k), interpolation=cv2.INTER_AREA
+        )
+        small_from_page = np.array(
+            [[1 / k, 0, -(k - 1) / (2 * k)], [0, 1 / k, -(k - 1) / (2 * k)], [0, 0, 1]]
+        )
+        page_from_landmark = small_from_page @ page_from_landmark
+    hom = image_from_landmark @ np.linalg.inv(page_from_landmark)
+    ph, pw = page.shape[:2]
+    outline = np.array([[-0.5, -0.5], [pw - 0.5, -0.5], [pw - 0.5, ph - 0.5], [-0.5, ph - 0.5]])
+    q = np.column_stack([outline, np.ones(4)]) @ hom.T
+    q = q[:, :2] / q[:, 2:]
+    x0, y0 = np.maximum(np.floor(q.min(axis=0)).astype(int) - 2, 0)
+    x1, y1 = np.minimum(np.ceil(q.max(axis=0)).astype(int) + 3, (w, h))
+    s = SUPERSAMPLE
+    to_super = np.array([[s, 0, (s - 1) / 2 - s * x0], [0, s, (s - 1) / 2 - s * y0], [0, 0, 1.0]])
+    size = ((x1 - x0) * s, (y1 - y0) * s)
+    paper = page.astype(np.float32) / 255.0
+    warped = cv2.warpPerspective(paper, to_super @ hom, size, flags=cv2.INTER_LINEAR)
+    alpha = cv2.warpPerspective(np.ones_like(paper), to_super @ hom, size, flags=cv2.INTER_LINEAR)
+    warped = cv2.resize(warped, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    alpha = cv2.resize(alpha, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    ink = 35.0 + 165.0 * warped
+    roi = img[y0:y1, x0:x1]
+    roi[:] = roi * (1 - alpha[..., None]) + ink[..., None] * alpha[..., None]
+    img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma)
+    rgb = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    raw = camera.disparity.to_raw(plane_depth(T_camera_landmark, camera))
+    return SyntheticFrame(rgb=rgb, depth_raw=raw, corners=[], codes=[])
