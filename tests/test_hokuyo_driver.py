@@ -397,6 +397,10 @@ def test_emulate_command_finds_the_hokuyo_emulator() -> None:
     assert isinstance(module.make_emulator({"pose": "0.0,0.0,90.0", "baud": "115200"}), UrgEmulator)
     with pytest.raises(ConfigError, match="unknown option"):
         module.make_emulator({"bogus": "1"})
+    flat = module.make_emulator({}, source=lambda now, angles: np.full(len(angles), 1.5))
+    assert flat._values(0.0, 44, 46, 1).tolist() == [1500, 1500, 1500]
+    with pytest.raises(ConfigError, match="pose is for the box room"):
+        module.make_emulator({"pose": "0,0,0"}, source=lambda now, angles: angles)
 
 
 @settings(max_examples=150, deadline=None)

@@ -473,13 +473,14 @@ _HANDLERS = {
     "MS": UrgEmulator._scan_request,
 }
 
-OPTIONS = ("scip", "usb", "baud", "clock_ms", "bad_seri", "pose", "world")
+OPTIONS = ("scip", "usb", "baud", "clock_ms", "bad_seri", "pose")
 
 
-def make_emulator(options: Mapping[str, str]) -> UrgEmulator:
+def make_emulator(options: Mapping[str, str], source: RangeSource | None = None) -> UrgEmulator:
     """Build from URL/CLI options: ``scip`` (1.1|2.0), ``usb`` (1|0), ``baud``, ``clock_ms``
     (clock value at power-on, e.g. 16777000 to see the 24-bit wrap soon), ``bad_seri``
-    (1: wrong SERI sum in VV, as some units), ``pose`` ("x,y,yaw_deg" in the default room)."""
+    (1: wrong SERI sum in VV, as some units), ``pose`` ("x,y,yaw_deg" in the box room).
+    ``source`` (e.g. from ``edgeloc.sim``) replaces the box room."""
     opts = take_options(options, OPTIONS, DEVICE)
 
     def flag(name: str) -> bool:
@@ -496,12 +497,13 @@ def make_emulator(options: Mapping[str, str]) -> UrgEmulator:
         raise ConfigError(f"hokuyo emulator: bad option value ({exc})") from None
     if pose is not None and len(pose) != 3:
         raise ConfigError("hokuyo emulator: pose must be x,y,yaw_deg")
-    if opts.get("world", "default") != "default":
-        raise ConfigError("hokuyo emulator: only world=default (the box room) is built in")
-    try:
-        source = box_room_source((pose[0], pose[1], math.radians(pose[2]))) if pose else None
-    except ValueError as exc:
-        raise ConfigError(f"hokuyo emulator: {exc}") from None
+    if pose is not None:
+        if source is not None:
+            raise ConfigError("hokuyo emulator: pose is for the box room, not with a source")
+        try:
+            source = box_room_source((pose[0], pose[1], math.radians(pose[2])))
+        except ValueError as exc:
+            raise ConfigError(f"hokuyo emulator: {exc}") from None
     return UrgEmulator(
         source,
         scip=opts.get("scip", "1.1"),
