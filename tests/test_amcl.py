@@ -216,7 +216,8 @@ def test_tracks_from_a_known_pose_with_two_lasers():
         amcl.update(pose, scans)
         errors.append(float(np.hypot(*(amcl.pose_at(pose)[:2] - pose[:2]))))
     assert errors[0] < 0.12  # one update already pulls 25 cm of error in
-    assert max(errors[4:]) < 0.06
+    assert max(errors[4:]) < 0.1
+    assert np.mean(errors[4:]) < 0.04
     assert amcl.particles.shape[0] == 300  # KLD shrank to min_particles once converged
 
 

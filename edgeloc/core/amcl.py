@@ -100,6 +100,13 @@ class AmclParams:
         unit="m",
         minimum=0.01,
     )
+    cluster_keep_ratio: float = key(
+        0.25,
+        "the cluster of the previous estimate stays the answer while it holds at least this "
+        "share of the heaviest cluster's weight (0: always the heaviest)",
+        minimum=0.0,
+        maximum=1.0,
+    )
     random_seed: int = key(-1, "seed of the filter's random generator; -1: from the OS", minimum=-1)
 
     def check(self) -> None:
@@ -160,13 +167,23 @@ def weighted_covariance(poses: Array, weights: Array, mean: Array) -> Array:
     return (d * w[:, None]).T @ d
 
 
-def best_cluster_estimate(poses: Array, weights: Array, cell: float) -> PoseEstimate:
+def best_cluster_estimate(
+    poses: Array,
+    weights: Array,
+    cell: float,
+    prefer: Array | None = None,
+    keep_ratio: float = 0.0,
+) -> PoseEstimate:
     """Mean and covariance of the heaviest cluster.
 
     Clusters are connected groups of occupied ``cell × cell`` cells in x, y. Inside the
     winner, the heading is the weighted mode (16 sectors) refined by the circular mean of
     the particles within ±45° of it, so two opposite headings at one place do not average
     to a sideways one.
+
+    With ``prefer`` (the previous estimate), the cluster holding the particle nearest to
+    it stays the answer while its mass is at least ``keep_ratio`` of the heaviest one's:
+    a short-lived cluster of recovery particles elsewhere does not make the pose jump.
     """
     ij = np.floor(poses[:, :2] * (1.0 / cell))
     span = ij.max(axis=0) - ij.min(axis=0)
@@ -177,6 +194,11 @@ def best_cluster_estimate(poses: Array, weights: Array, cell: float) -> PoseEsti
         labels, count = cluster_labels(poses[:, :2], cell)
         mass = np.bincount(labels, weights=weights, minlength=count)
         best = int(np.argmax(mass))
+        if prefer is not None and keep_ratio > 0:
+            d2 = (poses[:, 0] - prefer[0]) ** 2 + (poses[:, 1] - prefer[1]) ** 2
+            own = int(labels[np.argmin(d2)])
+            if mass[own] >= keep_ratio * mass[best]:
+                best = own
         members = labels == best
         p, w, share = poses[members], weights[members], float(mass[best] / mass.sum())
     sectors = 16
@@ -255,6 +277,7 @@ class Amcl:
         self.weights: Array = np.zeros(0)
         self._uniform = True
         self._estimate: PoseEstimate | None = None
+        self._previous: Array | None = None
         self.global_localization()
 
     # ----------------------------------------------------------------- initialisation
@@ -264,6 +287,7 @@ class Amcl:
         self.weights = np.full(particles.shape[0], 1.0 / particles.shape[0])
         self._uniform = True
         self._estimate = None
+        self._previous = None
         self._force = True
 
     def reset(self, pose: ArrayLike, covariance: ArrayLike | None = None, n: int = 0) -> None:
@@ -300,6 +324,8 @@ class Amcl:
         self.particles = sample_motion(
             self.particles, self._odom_at_update, odom, self.params.alphas, self.rng
         )
+        if self._previous is not None:
+            self._previous = se2_compose(self._previous, delta)
         self._odom_at_update = odom
         self._force = False
         self._weigh(scans)
@@ -366,8 +392,13 @@ class Amcl:
         """Best-cluster pose estimate of the current particle set."""
         if self._estimate is None:
             self._estimate = best_cluster_estimate(
-                self.particles, self.weights, self.params.cluster_bin
+                self.particles,
+                self.weights,
+                self.params.cluster_bin,
+                self._previous,
+                self.params.cluster_keep_ratio,
             )
+            self._previous = self._estimate.pose
         return self._estimate
 
     def pose_at(self, odom: ArrayLike) -> Array:

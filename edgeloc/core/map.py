@@ -196,9 +196,10 @@ class OccupancyMap:
 
     ``occupancy[row, col]``: row 0 at the bottom. Cell ``(row, col)`` covers
     ``x ∈ [col·r, (col+1)·r)``, ``y ∈ [row·r, (row+1)·r)`` in the grid frame whose pose in
-    the map frame is ``origin``. Cells with occupancy ≥ 65 count as obstacles for the
-    distance field; ``distance`` (metres, float32) is the Euclidean distance from each cell
-    centre to the nearest obstacle cell centre (the whole map's diagonal when there is none).
+    the map frame is ``origin``. Cells with occupancy ≥ 65 are obstacles; ``distance``
+    (metres, float32) is the Euclidean distance from each cell centre to the centre of the
+    nearest obstacle *face* cell, one that touches a free cell (all obstacle cells if none
+    does; the map's diagonal when there are no obstacles at all).
     """
 
     occupancy: NDArray[np.int8]
@@ -217,9 +218,16 @@ class OccupancyMap:
             raise MapError(f"resolution: must be positive, got {self.resolution}")
         object.__setattr__(self, "occupancy", occ)
         obstacle = occ >= 65
-        if obstacle.any():
-            # distanceTransform measures to the nearest zero pixel: obstacles are the zeros.
-            src = np.where(obstacle, 0, 255).astype(np.uint8)
+        # Faces that a laser can see: obstacle cells touching a free cell. Measuring to
+        # faces instead of to any obstacle cell keeps thick walls (a map built from noisy
+        # poses has them) from rewarding end points deep inside the wall, which would
+        # bias the pose towards whatever the laser looks at.
+        near_free = cv2.dilate((occ == FREE).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        faces = obstacle & near_free
+        if not faces.any():
+            faces = obstacle
+        if faces.any():
+            src = np.where(faces, 0, 255).astype(np.uint8)
             dist = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             dist = dist.astype(np.float32) * np.float32(self.resolution)
         else:
