@@ -12,6 +12,7 @@ from test_sim_world import box_room
 from edgeloc.sim.odometry import (
     OdometryModel,
     OdometryParams,
+    corrupt_increments,
     corrupt_odometry,
     decompose,
 )
@@ -107,13 +108,18 @@ def test_systematic_heading_drift_and_slip_rate():
     out = corrupt_odometry(straight_line(200, 0.05), drift, np.random.default_rng(0))
     assert math.degrees(out[-1, 2]) == pytest.approx(0.5 * 10.0)  # 10 m at 0.5°/m
     slippy = replace(EXACT, slip_rate=0.5, slip_distance=0.05)
+    inc = decompose(straight_line(4000, 0.05))  # 200 m
+    reported, slipped = corrupt_increments(inc, slippy, np.random.default_rng(9))
+    assert slipped.sum() == pytest.approx(0.5 * 200, rel=0.2)
+    extra = reported.trans - inc.trans
+    assert (extra[~slipped] == 0).all() and (extra[slipped] >= 0).all()  # phantom travel only
+    assert extra[slipped].mean() == pytest.approx(0.05 * math.sqrt(2 / math.pi), rel=0.2)
+    # the stateful model counts them and accumulates the distance the wheels claim
     model = OdometryModel(slippy, np.random.default_rng(9), true_start=np.zeros(3))
-    truth = straight_line(4000, 0.05)  # 200 m
-    for pose in truth[1:]:
+    for pose in straight_line(400, 0.05)[1:]:
         model.update(pose)
-    assert model.slips == pytest.approx(0.5 * 200, rel=0.2)
-    # slips only add phantom travel
-    assert model.distance > 200.0 + 0.5 * 200 * 0.05 * 0.5
+    assert model.slips > 0
+    assert model.distance == pytest.approx(20.0 + model.slips * 0.04, abs=0.3)
 
 
 def test_odometry_is_seeded():
