@@ -344,8 +344,7 @@ def test_queue_keeps_the_newest_frames(device):
     device(script(n=5))
     kinect = Kinect(settings(queue_frames=2), CAMERA, clock=FakeClock())
     try:
-        wait_for(fake.blocked.is_set)
-        time.sleep(0.2)  # let the worker pair and convert all five
+        wait_for(lambda: kinect._worker.dropped == 3)  # all five paired, three pushed out
         frames = kinect.poll()
     finally:
         kinect.close()
@@ -473,7 +472,7 @@ def test_probe_summarises_a_run(device):
 def test_process_capture_delivers_frames_and_recovers_from_a_stall(monkeypatch):
     spec = {"frames": 3, "depth": 700, "at_end": "block", "tilt": [0, 0, 819, 0, 0]}
     monkeypatch.setenv("EDGELOC_FAKE_FREENECT", json.dumps(spec))
-    kinect = Kinect(settings(capture="process", stall_timeout_s=0.3), CAMERA)
+    kinect = Kinect(settings(capture="process", stall_timeout_s=0.3, start_timeout_s=15.0), CAMERA)
     try:
         frames = drain(kinect, 3, timeout=10.0)
         assert [int(f.depth_raw[0, 0]) for f in frames] == [700, 701, 702]
@@ -491,5 +490,25 @@ def test_process_capture_delivers_frames_and_recovers_from_a_stall(monkeypatch):
             time.sleep(0.01)
         assert again and again[0].sequence == 0  # a fresh child replays from the start
         assert kinect.stats.restarts == 1 and kinect.stats.leaked_threads == 0
+    finally:
+        kinect.close()
+
+
+def test_process_frames_are_zero_copy_and_held_slots_are_never_overwritten(monkeypatch):
+    monkeypatch.setenv("EDGELOC_FAKE_FREENECT", json.dumps({"frames": 8, "depth": 700}))
+    kinect = Kinect(
+        settings(capture="process", slots=3, stall_timeout_s=15.0, start_timeout_s=15.0), CAMERA
+    )
+    try:
+        frames = drain(kinect, 3, timeout=10.0)
+        end = time.monotonic() + 10.0
+        while kinect._worker.dropped < 5 and time.monotonic() < end:
+            frames += kinect.poll()  # the other five find no free slot: dropped, not written
+            time.sleep(0.01)
+        assert [int(f.depth_raw[0, 0]) for f in frames] == [700, 701, 702]
+        assert kinect.stats.frames == 3 and kinect._worker.dropped == 5
+        assert not frames[0].rgb.flags.writeable and not frames[0].rgb.flags.owndata
+        with pytest.raises(ValueError, match="read-only"):
+            frames[0].depth_m[0, 0] = 1.0
     finally:
         kinect.close()

@@ -42,6 +42,7 @@ import sys
 import tempfile
 import threading
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -101,7 +102,14 @@ class KinectSettings:
         minimum=0,
     )
     queue_frames: int = key(2, "frames poll() keeps between calls (oldest dropped)", minimum=1)
-    slots: int = key(6, "process capture: shared-memory frame slots", minimum=2, maximum=64)
+    slots: int = key(
+        6,
+        "process capture: shared-memory frame slots (frames are zero-copy views; a slot is "
+        "reused once no array of its frame is referenced, so keep fewer than slots - "
+        "queue_frames frames alive, or frames are dropped)",
+        minimum=2,
+        maximum=64,
+    )
     tilt_period_s: float = key(1.0, "how often the accelerometer is read", unit="s", minimum=0.05)
     gravity_expected: tuple[float, float, float] = key(
         (0.0, 0.0, 1.0),
@@ -144,7 +152,11 @@ class TiltState:
 
 @dataclass(frozen=True, eq=False)
 class KinectFrame:
-    """One RGB image with its depth, paired by device timestamp. Arrays are read-only copies.
+    """One RGB image with its depth, paired by device timestamp; the arrays never change.
+
+    They are copied out of the binding's reused buffers and read-only; with process
+    capture they are views of a shared-memory slot that is not reused while any of them
+    is referenced.
 
     ``rgb`` is (480, 640, 3) uint8 in R, G, B order as delivered. ``depth_raw`` is what the
     device sent, (480, 640) uint16: raw 11-bit disparity in depth-camera pixels (2047 = no
@@ -741,7 +753,8 @@ def _child_main(conn: Any, shm_path: str, slots: int, job: CaptureJob) -> None:
                 cpu_base = time.process_time()
             drain()
             if not free:
-                dropped += 1  # the driver is not polling: keep the frames it has not read
+                dropped += 1  # every slot is still held by the driver's caller: drop this
+                conn.send(("dropped", dropped))
                 return
             slot = free.pop()
             views = _slot_views(buf, slot)
@@ -806,6 +819,7 @@ class _ProcessWorker:
         self.unpaired = 0
         self.cpu_s = 0.0
         self._child_dropped = 0
+        self._freed: deque[int] = deque()  # slots whose frames are gone (finalizers)
         self._closed = False
 
     def _unlink(self) -> None:
@@ -815,6 +829,8 @@ class _ProcessWorker:
     def collect(self) -> tuple[list[KinectFrame], _Event | None]:
         event = None
         try:
+            while self._freed:
+                self._conn.send(("free", self._freed.popleft()))
             while event is None and self._conn.poll():
                 msg = self._conn.recv()
                 kind = msg[0]
@@ -824,6 +840,9 @@ class _ProcessWorker:
                     self._unlink()  # both sides have it mapped; nothing left on disk
                 elif kind in ("unavailable", "error"):
                     event = _Event(kind, msg[1])
+                elif kind == "dropped":
+                    self.dropped += msg[1] - self._child_dropped
+                    self._child_dropped = msg[1]
                 elif kind == "stopped":
                     self.cpu_s = msg[1]
         except (EOFError, OSError):
@@ -836,11 +855,16 @@ class _ProcessWorker:
 
     def _take(self, msg: tuple[Any, ...]) -> None:
         _, slot, meta, child_dropped, cpu = msg
-        views = _slot_views(self._buf, slot)
-        arrays = {name: views[name].copy() for name in ("rgb", "depth_raw", "depth_m")}
-        self._conn.send(("free", slot))
-        for a in arrays.values():
-            a.setflags(write=False)
+        # Zero-copy: the frame's arrays are read-only views of the slot, and the slot goes
+        # back to the child only when the last of them is gone (finalizer on their base).
+        block = np.frombuffer(self._buf, np.uint8, SLOT_BYTES, slot * SLOT_BYTES)
+        weakref.finalize(block, self._freed.append, slot)
+        arrays = {}
+        for name, dtype, shape, off in SLOT_LAYOUT:
+            size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+            view = block[off : off + size].view(dtype).reshape(shape)
+            view.setflags(write=False)
+            arrays[name] = view
         depth_format, rgb_ts, depth_ts, received, sequence, tilt = meta
         if len(self._frames) == self._frames.maxlen:
             self.dropped += 1
@@ -1137,13 +1161,14 @@ def probe(
 
 
 def measure_overhead(
-    seconds: float, settings: KinectSettings, camera: CameraModel
+    seconds: float, settings: KinectSettings, camera: CameraModel, interval_s: float = 0.1
 ) -> dict[str, float]:
     """CPU cost of capture per frame (ms): what ``poll()`` costs the loop, and in total.
 
-    ``loop_ms``: this process's CPU per frame (for ``thread`` capture this includes the
-    worker); ``worker_ms``: the child's CPU per frame (``process`` capture only);
-    ``total_ms`` = both. Run it under fakenect or on a real device; not in unit tests.
+    Polls every ``interval_s`` (the runtime's 10 Hz tick by default). ``loop_ms``: this
+    process's CPU per frame (for ``thread`` capture this includes the worker and the
+    library's thread); ``worker_ms``: the capture process's CPU per frame (``process``
+    only); ``total_ms`` = both. Run it under fakenect or on a real device, not in tests.
     """
     kinect = Kinect(settings, camera)
     frames = 0
@@ -1159,7 +1184,7 @@ def measure_overhead(
         while time.monotonic() - t0 < seconds:
             with contextlib.suppress(DeviceError):
                 counted += len(kinect.poll())
-            time.sleep(0.01)
+            time.sleep(interval_s)
         cpu = time.process_time() - cpu0
     worker = kinect.stats.worker_cpu_s - worker0
     n = max(counted, 1)

@@ -117,12 +117,12 @@ from edgeloc.drivers.kinect import KinectSettings, measure_overhead
 from edgeloc.runtime.settings.robot import CameraSettings
 opts = json.loads(sys.argv[1])
 settings = KinectSettings(depth_format="11bit", queue_frames=8, **opts["settings"])
-print(json.dumps(measure_overhead(opts["seconds"], settings, CameraSettings())))
+print(json.dumps(measure_overhead(opts["seconds"], settings, CameraSettings(), opts["interval"])))
 """
 
 
 def measure_capture_overhead(
-    capture: str, register: bool, *, frames: int = 150, seconds: float = 4.0
+    capture: str, register: bool, *, frames: int = 150, seconds: float = 4.0, interval: float = 0.1
 ) -> dict[str, float]:
     """CPU ms per frame of the driver under fakenect (not a test: run it by hand).
 
@@ -145,7 +145,11 @@ def measure_capture_overhead(
         shim = compile_shim(tmp_path)
         clip = [(np.roll(base, i, axis=1), np.roll(raw, i, axis=0)) for i in range(frames)]
         recording = write_recording(tmp_path / "rec", clip, tilt=RawTilt(0, 0, 819, 0, 0))
-        opts = {"settings": {"capture": capture, "register": register}, "seconds": seconds}
+        opts = {
+            "settings": {"capture": capture, "register": register},
+            "seconds": seconds,
+            "interval": interval,
+        }
         proc = run_python(BENCH, recording, shim, json.dumps(opts), timeout=seconds + 30)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr[-2000:])
