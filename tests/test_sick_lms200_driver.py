@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edgeloc.drivers import sick_lms200_codec as codec
-from edgeloc.drivers.sick_lms200 import Lms200, Scan, SickSettings
+from edgeloc.drivers.sick_lms200 import Lms200, Scan, SickSettings, Telegram
 from edgeloc.errors import DeviceTimeout, DeviceUnavailable
 from edgeloc.schema import Invalid
 from edgeloc.sim.emulators import urlhandler
@@ -375,3 +377,24 @@ def test_emulate_arguments_build_the_device() -> None:
     ranges = dev.source(0.0, codec.scan_angles(361).astype(np.float64))
     finite = ranges[np.isfinite(ranges)]
     assert finite.size > 300 and finite.min() > 0.0 and finite.max() < 40.0
+
+
+def test_read_after_close_is_a_clear_error() -> None:
+    sick = Lms200("lms200://closed?baud=500000&units=mm", baud=500000, **FAST)
+    sick.close()
+    with pytest.raises(DeviceUnavailable, match="closed"):
+        sick.read(0.1)
+    assert sick.poll() == []
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.binary(max_size=64), max_size=8))
+def test_emulator_survives_any_host_bytes(chunks: list[bytes]) -> None:
+    dev = SickLms200Emulator(power_on_baud=500000)
+    t, out = 0.0, b""
+    for chunk in [*chunks, codec.encode_status_request()]:
+        dev.receive(chunk, t)
+        out = dev.transmit(t + 0.01)
+        t += 0.1  # past the inter-byte reset: each chunk stands alone
+    out += dev.transmit(t + 0.1)
+    assert any(isinstance(m, Telegram) and m.code == codec.STATUS for m in frames(out))

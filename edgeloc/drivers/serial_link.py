@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import select
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -142,6 +143,7 @@ class SerialLink:
         self._factory = serial_factory
         self._write_timeout = write_timeout
         self._port: Any = None
+        self._fd: int | None = None
         self.open()
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -164,9 +166,14 @@ class SerialLink:
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise _open_error(self.device, self.url, exc) from exc
+        try:
+            self._fd = int(self._port.fileno())
+        except (AttributeError, OSError, TypeError, ValueError):
+            self._fd = None  # URL handlers without a descriptor: wait via the port timeout
 
     def close(self) -> None:
         port, self._port = self._port, None
+        self._fd = None
         if port is not None:
             # already gone (unplugged): nothing left to release
             with contextlib.suppress(serial.SerialException, OSError):
@@ -206,6 +213,12 @@ class SerialLink:
         if timeout <= 0:
             return self.read_available()
         port = self._require()
+        if self._fd is not None:  # a real tty: wait in select, no termios round trips
+            try:
+                select.select([self._fd], [], [], timeout)
+            except (OSError, ValueError) as exc:
+                raise self._lost(exc, "read") from exc
+            return self.read_available()
         try:
             port.timeout = timeout
             try:

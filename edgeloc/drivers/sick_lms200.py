@@ -72,6 +72,7 @@ from edgeloc.drivers.sick_lms200_codec import (
 from edgeloc.errors import (
     DeviceError,
     DeviceTimeout,
+    DeviceUnavailable,
     Disconnected,
     FrameError,
     ProtocolError,
@@ -276,6 +277,8 @@ class Lms200:
 
     def read(self, timeout: float = 1.0) -> Scan:
         """The next scan, waiting up to ``timeout`` s (reconnecting meanwhile if needed)."""
+        if self.state == self.CLOSED:
+            raise DeviceUnavailable(self.device, "driver is closed")
         deadline = self._clock() + timeout
         while not self._scans:
             left = deadline - self._clock()
@@ -416,7 +419,8 @@ class Lms200:
             if self._session is None or self.state == self.STREAMING:
                 self._start_session()
             return
-        self._replies.append(message)
+        if self._session is not None:  # replies matter only to a running session
+            self._replies.append(message)
 
     # -- the initialisation session ----------------------------------------------------------
 

@@ -84,6 +84,7 @@ class PtyServer:
         self._manual_unplug = False
         self._stop = threading.Event()
         self.overrun_bytes = 0  # device bytes the tty had no room for (host not reading)
+        self.errors = 0  # exceptions the emulator raised (logged once)
         self._open_pair()
         self._thread = threading.Thread(target=self._serve, name=f"pty-{name}", daemon=True)
         PtyServer._open.add(self)
@@ -175,7 +176,13 @@ class PtyServer:
     def _serve(self) -> None:
         while not self._stop.is_set():
             with self._lock:
-                master = self._turn()
+                try:
+                    master = self._turn()
+                except Exception:  # an emulator bug: say so (once), keep the tty alive
+                    if not self.errors:
+                        log.exception("%s: emulator failed", self.name)
+                    self.errors += 1
+                    master = self._master
             if master is None:
                 self._stop.wait(self._tick)
                 continue
