@@ -151,8 +151,11 @@ def test_finite_scan_count_is_reissued() -> None:
 
 
 def test_timestamp_unwrapped_across_24_bit_wrap() -> None:
-    with HokuyoUrg(_params(_url(f"clock_ms={TIMESTAMP_MODULUS - 150}"))) as urg:
-        scans = [urg.read(1.0) for _ in range(3)]
+    with HokuyoUrg(_params(_url(f"clock_ms={TIMESTAMP_MODULUS - 700}"))) as urg:
+        scans = [urg.read(1.0)]
+        while scans[-1].timestamp > 1000 and len(scans) < 15:  # until the wire value wraps
+            scans.append(urg.read(1.0))
+        scans.append(urg.read(1.0))
     raw = [s.timestamp for s in scans]
     unwrapped = [s.device_time_ms for s in scans]
     assert any(b < a for a, b in itertools.pairwise(raw))  # the wire value wrapped
