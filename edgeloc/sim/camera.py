@@ -897,6 +897,53 @@ def compare_with_real_frame(
     return {k: (real[k], float(np.mean([s[k] for s in sims]))) for k in real}
 
 
+def decode_survey(
+    scene: CeilingScene,
+    centres_xy: Sequence[tuple[float, float]],
+    *,
+    frames: int = 25,
+    seed: int = 0,
+    model: CameraModel | None = None,
+    spread_m: float = 0.5,
+) -> list[dict[str, int]]:
+    """zxing-cpp decode counts for robots wandering around each of ``centres_xy``.
+
+    Per centre: poses within +-``spread_m``, any yaw, 0-0.5 m/s and +-0.5 rad/s (seeded).
+    Returns, per centre, codes fully in view and decoded, split by light in view, plus
+    decoded payloads that were not in view (wrong).
+    """
+    import zxingcpp  # lazy: only this survey decodes
+
+    renderer = CameraRenderer(scene, model, seed=seed)
+    rng = np.random.default_rng(seed)
+    out = []
+    for cx, cy in centres_xy:
+        counts = dict.fromkeys(("full", "decoded", "full_light", "decoded_light", "wrong"), 0)
+        for _ in range(frames):
+            t = upward_camera(
+                cx + rng.uniform(-spread_m, spread_m),
+                cy + rng.uniform(-spread_m, spread_m),
+                rng.uniform(-math.pi, math.pi),
+            )
+            frame = renderer.render(
+                t, linear_velocity=rng.uniform(0, 0.5), angular_velocity=rng.uniform(-0.5, 0.5)
+            )
+            full = [c.payload for c in frame.info.codes if c.fully_in_view]
+            if not full:
+                continue
+            grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+            found = zxingcpp.read_barcodes(
+                grey, formats=zxingcpp.BarcodeFormat.QRCode, try_invert=False
+            )
+            texts = [r.text for r in found]
+            suffix = "_light" if frame.info.light_in_view else ""
+            counts["full" + suffix] += len(full)
+            counts["decoded" + suffix] += sum(p in texts for p in full)
+            counts["wrong"] += sum(t not in [c.payload for c in frame.info.codes] for t in texts)
+        out.append(counts)
+    return out
+
+
 def bench_render(n: int = 50, *, seed: int = 0) -> float:
     """CPU milliseconds per RGB + depth frame (one thread) over ``n`` frames of a moving robot.
 
