@@ -239,8 +239,10 @@ def test_cli_drive_reports_raw_odometry_honestly(tmp_path, capsys):
 
     world = tmp_path / "small.toml"
     world.write_text(SMALL_WORLD)
-    out = tmp_path / "run.json"
-    assert main(["sim", "--world", str(world), "--seed", "5", "--json", str(out)]) == 0
+    out, plot = tmp_path / "run.json", tmp_path / "run.png"
+    argv = ["sim", "--world", str(world), "--seed", "5", "--json", str(out), "--plot", str(plot)]
+    assert main(argv) == 0
+    assert plot.stat().st_size > 1000
     text = capsys.readouterr().out
     assert NOT_WIRED in text and "laser scans: sick" in text
     report = json.loads(out.read_text())

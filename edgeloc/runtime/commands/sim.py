@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--laps", type=int, default=1, help="laps of the route to drive (default 1)")
     p.add_argument("--json", metavar="OUT", help="write the report (or frame info) as JSON")
     p.add_argument(
+        "--plot",
+        metavar="PNG",
+        help="drive: draw the map with the true path (green), raw odometry (red), "
+        "landmarks (blue) and the stops",
+    )
+    p.add_argument(
         "--pose",
         nargs=3,
         type=float,
@@ -118,9 +124,13 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
 
     wall0 = time.perf_counter()
     shown = 0
+    true_path: list[Any] = []
+    odom_path: list[Any] = []
 
     def report_new_stops(sc: Any) -> None:
         nonlocal shown
+        true_path.append(sc.true_pose)
+        odom_path.append(sc.odometry_in_map())
         for device in sc.lasers:
             sc.poll_scans(device)
         sc.poll_odometry()
@@ -151,6 +161,9 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
         )
     if not result.finished:
         print("route NOT finished within the time limit")
+    if args.plot:
+        plot_run(world, true_path, odom_path, result.stops, args.plot)
+        print(f"wrote {args.plot}")
     if args.json:
         report = {
             "world": world.name,
@@ -180,6 +193,50 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
         }
         _write_json(args.json, report)
     return 0 if result.finished else 1
+
+
+def plot_run(world: Any, true_path: Any, odom_path: Any, stops: Any, path: str) -> None:
+    """PNG of the unchanged map (changed furniture in grey), true and odometry paths."""
+    import cv2
+    import numpy as np
+
+    from edgeloc.errors import ConfigError
+    from edgeloc.sim.floorplan import rasterize, to_pgm_pixels
+
+    scale = 2  # image pixels per map cell
+    grid = rasterize(world.unchanged())
+    truth = rasterize(world)
+    img = cv2.cvtColor(to_pgm_pixels(grid), cv2.COLOR_GRAY2BGR)
+    changed = (truth.cells[::-1] == 100) & (grid.cells[::-1] != 100)
+    img[changed] = (150, 150, 150)
+    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    rows = grid.cells.shape[0]
+
+    def px(xy: Any) -> Any:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        c = (xy[:, 0] - grid.origin[0]) / grid.resolution * scale
+        r = (rows - (xy[:, 1] - grid.origin[1]) / grid.resolution) * scale
+        return np.round(np.column_stack([c, r])).astype(np.int32)
+
+    for poses, colour in ((odom_path, (40, 40, 220)), (true_path, (40, 160, 40))):
+        if len(poses) > 1:
+            cv2.polylines(img, [px(np.array(poses)[:, :2])], False, colour, 2, cv2.LINE_AA)
+    for lm in world.landmarks:
+        ((c, r),) = px(lm.true_pose[:2])
+        cv2.rectangle(img, (c - 3, r - 3), (c + 3, r + 3), (200, 90, 20), -1)
+    for stop in stops:
+        ((c, r),) = px(stop.true_pose[:2])
+        cv2.circle(img, (c, r), 5, (0, 110, 0), 2)
+        cv2.putText(
+            img, str(stop.waypoint + 1), (c + 6, r - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+            (0, 0, 0), 1, cv2.LINE_AA,
+        )  # fmt: skip
+    cv2.putText(
+        img, NOT_WIRED, (10, img.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 200), 1,
+        cv2.LINE_AA,
+    )  # fmt: skip
+    if not cv2.imwrite(path, img):
+        raise ConfigError(f"{path}: could not write the plot (is it .png?)")
 
 
 def _pose_json(pose: Any) -> dict[str, float]:
