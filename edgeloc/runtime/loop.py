@@ -1,0 +1,311 @@
+"""The fixed-rate localization loop: one process, one thread, never blocking.
+
+Each control tick (default 10 Hz):
+
+1. poll the base, the lasers and the camera (non-blocking; a failed device is reopened by
+   its :class:`~edgeloc.runtime.supervisor.Supervised` wrapper with back-off),
+2. odometry → the localizer's prediction; the newest scan of every laser → AMCL update,
+3. camera frames that arrived since the last tick → the vision pipeline → landmark fix →
+   fusion policy, oldest first, as long as the tick's budget allows (camera work is what
+   gets dropped when a tick runs long; the drops are counted),
+4. the pose, its covariance, the status and the stage timings → every sink,
+5. safety: stale localization (no laser or landmark correction for ``stale_pose_s``)
+   holds the base; the watchdog ping goes to systemd only from here, so a stalled loop
+   stops the pings and gets restarted.
+
+The clock is injected: with :class:`~edgeloc.runtime.clock.SimClock` or the simulator's
+clock the same loop runs faster than real time in tests and ``edgeloc sim``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from edgeloc.runtime.clock import Clock
+from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample
+from edgeloc.runtime.notify import Notifier
+from edgeloc.runtime.outputs import Sink
+from edgeloc.runtime.pose_store import PoseStore
+from edgeloc.runtime.scheduler import FixedRate, StageTimer
+from edgeloc.runtime.settings.runtime import LoopSettings
+from edgeloc.runtime.supervisor import DeviceState, Supervised
+
+log = logging.getLogger(__name__)
+
+
+class Stack(Protocol):
+    """The localization stack the loop drives (see :mod:`edgeloc.runtime.localizer`)."""
+
+    def on_odometry(self, sample: OdomSample) -> None: ...
+
+    def on_scans(self, t: float, scans: Sequence[ScanSample]) -> bool: ...
+
+    def on_vision(self, t: float, result: Any) -> str | None: ...
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def status(self) -> dict[str, Any]: ...
+
+    def inflate(self, sigma_xy: float, sigma_yaw: float) -> None: ...
+
+
+class Vision(Protocol):
+    def process(
+        self, rgb: Any, depth: Any = None, *, depth_registered: bool | None = None
+    ) -> Any: ...
+
+
+class Base(Protocol):
+    """What the loop needs from the base besides polling: a way to stop it."""
+
+    def hold(self, reason: str) -> None: ...
+
+    def release(self) -> None: ...
+
+
+@dataclass
+class LoopCounters:
+    ticks: int = 0
+    overruns: int = 0
+    camera_frames: int = 0
+    camera_dropped: int = 0
+    vision_errors: int = 0
+    fixes: int = 0
+    stale_ticks: int = 0
+    holds: int = 0
+    decisions: dict[str, int] = field(default_factory=dict)
+
+
+class Loop:
+    def __init__(
+        self,
+        clock: Clock,
+        stack: Stack,
+        params: LoopSettings,
+        *,
+        base: Supervised | None = None,
+        base_control: Base | None = None,
+        lasers: Sequence[Supervised] = (),
+        camera: Supervised | None = None,
+        vision: Vision | None = None,
+        sinks: Sequence[Sink] = (),
+        notifier: Notifier | None = None,
+        store: PoseStore | None = None,
+        perf: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.clock = clock
+        self.stack = stack
+        self.params = params
+        self.base = base
+        self.base_control = base_control
+        self.lasers = list(lasers)
+        self.camera = camera
+        self.vision = vision
+        self.sinks = list(sinks)
+        self.notifier = notifier
+        self.store = store
+        self.timer = StageTimer(perf=perf)
+        self.perf = perf
+        self.counters = LoopCounters()
+        self.period = 1.0 / params.rate_hz
+        self.rate = FixedRate(clock, self.period)
+        self.started = clock.now()
+        self.last_correction: float | None = None
+        self.last_fix: Any = None
+        self.last_decision: str | None = None
+        self._held = False
+        self._next_camera = -math.inf
+        self._watchdog_due = -math.inf
+        self.record: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ one tick
+
+    def tick(self) -> dict[str, Any]:
+        now = self.clock.now()
+        started = self.perf()
+        self.counters.ticks += 1
+        with self.timer.stage("devices"):
+            odoms: list[OdomSample] = self.base.poll() if self.base else []
+            scans: list[ScanSample] = []
+            for laser in self.lasers:
+                polled = laser.poll()
+                if polled:
+                    scans.append(polled[-1])  # newest only: older ones are already stale
+            frames: list[FrameSample] = self.camera.poll() if self.camera else []
+        with self.timer.stage("amcl"):
+            for sample in odoms:
+                self.stack.on_odometry(sample)
+            if scans:
+                # Fresh even when AMCL skipped the update: it skips only while the robot
+                # has not moved enough, and then the pose is still right.
+                self.stack.on_scans(now, scans)
+                self.last_correction = now
+        self._camera_work(now, frames, started)
+        pose, cov = self.stack.pose()
+        status = self._status(now)
+        self._safety(now, status)
+        self.record = self._record(now, pose, cov, status)
+        with self.timer.stage("publish"):
+            for sink in self.sinks:
+                sink.publish(self.record)
+            if self.store is not None and status["localized"]:
+                self.store.maybe_save((pose[0], pose[1], pose[2]), cov, now)
+        if self.notifier is not None and self.notifier.enabled and now >= self._watchdog_due:
+            self.notifier.watchdog()
+            self.notifier.status(status["summary"])
+            self._watchdog_due = now + (self.notifier.watchdog_interval or 1.0)
+        return self.record
+
+    def _camera_work(self, now: float, frames: list[FrameSample], started: float) -> None:
+        if not frames or self.vision is None:
+            return
+        budget = self.params.camera_budget * self.period
+        min_gap = 1.0 / self.params.camera_max_hz if self.params.camera_max_hz > 0 else math.inf
+        for frame in frames:
+            if frame.t < self._next_camera - 1e-9 or self.perf() - started > budget:
+                self.counters.camera_dropped += 1
+                continue
+            self._next_camera = frame.t + min_gap
+            self.counters.camera_frames += 1
+            with self.timer.stage("vision"):
+                try:
+                    result = self.vision.process(
+                        frame.rgb, frame.depth, depth_registered=frame.depth_registered
+                    )
+                except (ValueError, FloatingPointError) as exc:  # bad frame: skip, go on
+                    self.counters.vision_errors += 1
+                    log.warning("vision: frame at %.2f s skipped: %s", frame.t, exc)
+                    continue
+            with self.timer.stage("fusion"):
+                decision = self.stack.on_vision(frame.t, result)
+            if getattr(result, "fix", None) is not None:
+                self.counters.fixes += 1
+                self.last_fix = result.fix
+            if decision:
+                self.last_decision = decision
+                self.counters.decisions[decision] = self.counters.decisions.get(decision, 0) + 1
+                if decision not in ("rejected", "ignored"):
+                    self.last_correction = now
+
+    # ------------------------------------------------------------------ status and safety
+
+    def _devices(self) -> dict[str, Supervised]:
+        out = {d.name: d for d in self.lasers}
+        if self.base is not None:
+            out[self.base.name] = self.base
+        if self.camera is not None:
+            out[self.camera.name] = self.camera
+        return out
+
+    def _status(self, now: float) -> dict[str, Any]:
+        devices = self._devices()
+        missing = sorted(n for n, d in devices.items() if d.health.state is not DeviceState.UP)
+        laser_up = any(d.health.state is DeviceState.UP for d in self.lasers)
+        # Until the first correction, the start (with its initial pose) counts as one, so a
+        # loop that just started is not stale before its first scan could arrive.
+        since = self.started if self.last_correction is None else self.last_correction
+        fresh = now - since <= self.params.stale_pose_s
+        stack = self.stack.status()
+        lost = bool(stack.get("lost", False))
+        if not fresh:
+            summary = "stale: no laser or landmark correction"
+        elif lost:
+            summary = "lost: searching"
+        elif missing:
+            summary = "degraded: " + ", ".join(
+                f"{n} {devices[n].health.state.value}" for n in missing
+            )
+        else:
+            summary = "ok"
+        if fresh and not laser_up and self.lasers:
+            summary += " (landmarks + odometry only)"
+        return {
+            "summary": summary,
+            "localized": fresh and not lost,
+            "fresh": fresh,
+            "devices": {n: d.health.as_dict() for n, d in devices.items()},
+            "stack": stack,
+        }
+
+    def _safety(self, now: float, status: dict[str, Any]) -> None:
+        if not status["fresh"]:
+            self.counters.stale_ticks += 1
+        if self.base_control is None:
+            return
+        if not status["fresh"] and not self._held:
+            self._held = True
+            self.counters.holds += 1
+            log.warning("stopping the base: %s", status["summary"])
+            self.base_control.hold(status["summary"])
+        elif status["fresh"] and self._held:
+            self._held = False
+            log.info("localization fresh again: releasing the base")
+            self.base_control.release()
+
+    def _record(
+        self, now: float, pose: np.ndarray, cov: np.ndarray, status: dict[str, Any]
+    ) -> dict[str, Any]:
+        fix = self.last_fix
+        return {
+            "t": round(now, 4),
+            "pose": [float(pose[0]), float(pose[1]), float(pose[2])],
+            "cov": np.asarray(cov, dtype=float).round(8).tolist(),
+            "status": status["summary"],
+            "localized": status["localized"],
+            "devices": {n: d["state"] for n, d in status["devices"].items()},
+            "fix": None
+            if fix is None
+            else {"pose": [float(fix.x), float(fix.y), float(fix.yaw)], "codes": len(fix.payloads)},
+            "decision": self.last_decision,
+            "timing_ms": self.timer.last_ms(),
+            "overruns": self.rate.overruns,
+        }
+
+    # ------------------------------------------------------------------ running
+
+    def run(self, should_stop: Callable[[], bool], max_ticks: int | None = None) -> None:
+        """Tick at the fixed rate until ``should_stop()`` (checked every tick)."""
+        n = 0
+        while not should_stop() and (max_ticks is None or n < max_ticks):
+            self.tick()
+            n += 1
+            missed = self.rate.wait()
+            if missed:
+                self.counters.overruns += 1
+                log.debug("tick overran by %d slot(s); lag dropped", missed)
+
+    def close(self) -> None:
+        """Stop the base, save the pose, close every device and sink (idempotent)."""
+        if self.base_control is not None:
+            self.base_control.hold("shutting down")
+        if self.store is not None and self.record.get("localized"):
+            pose, cov = self.stack.pose()
+            self.store.save((pose[0], pose[1], pose[2]), cov, self.clock.now())
+        for device in self._devices().values():
+            device.close()
+        for sink in self.sinks:
+            sink.close()
+        self.sinks = []
+
+    def summary(self) -> dict[str, Any]:
+        c = self.counters
+        return {
+            "ticks": c.ticks,
+            "overruns": self.rate.overruns,
+            "overrun_rate": round(self.rate.overrun_rate, 4),
+            "camera_frames": c.camera_frames,
+            "camera_dropped": c.camera_dropped,
+            "vision_errors": c.vision_errors,
+            "fixes": c.fixes,
+            "decisions": dict(c.decisions),
+            "stale_ticks": c.stale_ticks,
+            "holds": c.holds,
+            "stages": self.timer.summary(),
+        }

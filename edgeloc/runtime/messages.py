@@ -1,0 +1,45 @@
+"""What the loop consumes, whatever produced it (real driver, emulator or simulator).
+
+Adapters (:mod:`edgeloc.runtime.devices`, :mod:`edgeloc.runtime.sim_devices`) turn each
+source's own messages into these, so the loop has one code path for all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from edgeloc.core.sensor_model import RangeScan
+
+
+@dataclass(frozen=True)
+class OdomSample:
+    """Dead-reckoned pose of base_link in ``odom`` at time ``t`` (loop clock seconds)."""
+
+    t: float
+    pose: NDArray[np.float64] = field(repr=False)
+
+
+@dataclass(frozen=True)
+class ScanSample:
+    """One laser scan, ready for AMCL (ranges in metres, NaN = no return, mount set)."""
+
+    t: float
+    device: str
+    scan: RangeScan = field(repr=False)
+
+
+@dataclass(frozen=True)
+class FrameSample:
+    """One RGB + depth frame: rgb (H, W, 3) R,G,B; depth as the source delivered it (raw
+    11-bit in depth pixels, registered millimetres, or metres), as ``VisionPipeline.process``
+    accepts it."""
+
+    t: float
+    rgb: NDArray[np.uint8] = field(repr=False)
+    depth: NDArray[Any] = field(repr=False)
+    depth_registered: bool | None = None
+    truth: Any = field(default=None, repr=False, compare=False)  # simulator only

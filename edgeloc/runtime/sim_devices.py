@@ -1,0 +1,183 @@
+"""In-process simulated devices: the :class:`~edgeloc.sim.scenario.Scenario` seen through
+the same interfaces the loop uses for real drivers.
+
+Time: :class:`ScenarioClock` *is* the scenario's time. The loop's ``sleep_until`` steps the
+world forward, and camera frames are rendered as their 30 Hz moments pass, so the loop
+polls queues exactly as it polls a real driver's buffers. Rendering is simulator cost,
+kept out of the loop's own stage timings (``render_s`` counts it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from edgeloc.core.sensor_model import RangeScan
+from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample
+
+if TYPE_CHECKING:
+    from edgeloc.sim.scenario import Scenario
+    from edgeloc.sim.world import World
+
+
+class ScenarioClock:
+    """The loop clock for a simulated run: ``sleep_until`` advances the world."""
+
+    def __init__(self, scenario: Scenario, camera: SimCamera | None = None) -> None:
+        self.scenario = scenario
+        self.camera = camera
+        self.sim_cpu_s = 0.0
+
+    def now(self) -> float:
+        return self.scenario.now
+
+    def sleep_until(self, deadline: float) -> None:
+        t0 = time.process_time()
+        sc = self.scenario
+        while sc.now + 1e-9 < deadline:
+            step_to = deadline
+            if self.camera is not None:
+                step_to = min(step_to, self.camera.next_frame_time)
+            sc.advance_to(step_to)
+            if self.camera is not None and sc.now + 1e-9 >= self.camera.next_frame_time:
+                self.camera.capture()
+        self.sim_cpu_s += time.process_time() - t0
+
+
+class SimBase:
+    """Odometry from the scenario; ``hold``/``release`` pause the simulated drive."""
+
+    name = "base"
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self._paused_follower = None
+        self.held = False
+
+    def poll(self) -> list[OdomSample]:
+        return [OdomSample(r.stamp, r.pose) for r in self.scenario.poll_odometry()]
+
+    def hold(self, reason: str) -> None:
+        if self.held:
+            return
+        self.held = True
+        self._paused_follower = self.scenario.follower
+        self.scenario.command_velocity(0.0, 0.0)  # decelerates within the base's limits
+
+    def release(self) -> None:
+        if not self.held:
+            return
+        self.held = False
+        if self._paused_follower is not None:
+            self.scenario.follower = self._paused_follower
+        self._paused_follower = None
+
+    def close(self) -> None:
+        self.hold("closed")
+
+
+class SimLaser:
+    """One simulated laser: its scans as AMCL-ready :class:`RangeScan`s."""
+
+    def __init__(self, scenario: Scenario, device: str) -> None:
+        self.scenario = scenario
+        self.name = device
+        spec = scenario.lasers[device]
+        angles = scenario.beam_angles(device)
+        self._angle_min = float(angles[0])
+        self._increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
+        self._range_max = float(spec.range_max)
+        self._mount = tuple(float(v) for v in scenario.mount_of(device))
+
+    def poll(self) -> list[ScanSample]:
+        out = []
+        for s in self.scenario.poll_scans(self.name):
+            scan = RangeScan(
+                ranges=np.asarray(s.ranges, dtype=np.float64),
+                angle_min=self._angle_min,
+                angle_increment=self._increment,
+                range_max=self._range_max,
+                mount=self._mount,  # type: ignore[arg-type]
+            )
+            out.append(ScanSample(s.stamp, self.name, scan))
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+class SimCamera:
+    """The upward Kinect: frames rendered at ``rate_hz`` as simulated time passes.
+
+    ``render="landmarks"`` renders only when some landmark is within ``radius_m`` of the
+    camera axis on the ceiling (a code further out cannot be fully in view, so nothing
+    could be decoded); ``"always"`` renders every frame (what ``edgeloc bench`` measures).
+    """
+
+    name = "camera"
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        rate_hz: float = 30.0,
+        render: str = "always",
+        radius_m: float = 1.6,
+        keep: int = 4,
+    ) -> None:
+        if render not in ("always", "landmarks"):
+            raise ValueError(f"render must be 'always' or 'landmarks', not {render!r}")
+        self.scenario = scenario
+        self.period = 1.0 / rate_hz
+        self.next_frame_time = scenario.now + self.period
+        self.render = render
+        self.radius_m = radius_m
+        self.queue: deque[FrameSample] = deque(maxlen=keep)  # a real driver drops too
+        self.rendered = 0
+        self.skipped = 0
+        self.render_s = 0.0
+        self._landmarks = _landmark_xy(scenario.world)
+
+    def capture(self) -> None:
+        t = self.next_frame_time
+        self.next_frame_time = t + self.period
+        if self.render == "landmarks" and not self._near_landmark():
+            self.skipped += 1
+            return
+        t0 = time.process_time()
+        frame = self.scenario.camera_frame()
+        self.render_s += time.process_time() - t0
+        if frame is None:  # injected camera dropout
+            return
+        self.rendered += 1
+        self.queue.append(FrameSample(t, frame.rgb, frame.depth_raw, False, truth=frame.info))
+
+    def _near_landmark(self) -> bool:
+        if self._landmarks.size == 0:
+            return False
+        cam = self.scenario.T_map_camera()[:2, 3]
+        d = np.hypot(self._landmarks[:, 0] - cam[0], self._landmarks[:, 1] - cam[1])
+        return bool(np.any(d < self.radius_m))
+
+    def poll(self) -> list[FrameSample]:
+        out = list(self.queue)
+        self.queue.clear()
+        return out
+
+    def close(self) -> None:
+        self.queue.clear()
+
+
+def _landmark_xy(world: World) -> np.ndarray:
+    """True (x, y) of every landmark (where the code really hangs)."""
+    pts = [lm.true_pose[:2] for lm in world.landmarks]
+    return np.array(pts, dtype=np.float64).reshape(-1, 2)
+
+
+def camera_fov_radius(height_m: float, intrinsics: tuple[float, float, float, float]) -> float:
+    """Horizontal radius on a ceiling ``height_m`` above the camera covered by the image."""
+    fx, fy, cx, cy = intrinsics
+    return height_m * math.hypot(cx / fx, cy / fy)
