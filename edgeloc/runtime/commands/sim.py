@@ -89,6 +89,7 @@ def _mounts(cfg: Any):
 
 
 def _scenario(cfg: Any, world: Any, seed: int, laps: int):
+    from edgeloc.sim.camera import CameraModel
     from edgeloc.sim.scenario import Scenario, default_lasers
 
     return Scenario(
@@ -100,6 +101,7 @@ def _scenario(cfg: Any, world: Any, seed: int, laps: int):
         lasers=default_lasers(cfg.sim),
         step=cfg.sim.step,
         laps=laps,
+        camera_model=CameraModel.from_section(cfg.camera),
     )
 
 
