@@ -333,3 +333,48 @@ def test_pty_close_is_clean_and_idempotent() -> None:
     assert server not in PtyServer.open_servers()
     assert not server._thread.is_alive()
     assert len(os.listdir("/proc/self/fd")) == before
+
+
+LEAKY_TESTS = """
+import os, threading
+from edgeloc.sim.emulators.pty import PtyServer
+from test_emulator_framework import Echo
+
+def test_clean():
+    PtyServer(Echo(), "ok").close()
+
+def test_leaks_a_server():
+    PtyServer(Echo(), "leaky")
+
+def test_leaks_a_thread():
+    threading.Thread(target=threading.Event().wait, args=(3,), daemon=True).start()
+
+def test_leaks_an_fd():
+    os.pipe()
+"""
+
+
+def test_leak_check_fails_the_test_that_leaked(tmp_path) -> None:
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    shutil.copy(here / "conftest.py", tmp_path / "conftest.py")
+    shutil.copy(here / "test_emulator_framework.py", tmp_path / "test_emulator_framework.py")
+    (tmp_path / "test_leaky.py").write_text(LEAKY_TESTS)
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_leaky.py"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    out = result.stdout
+    assert "4 passed, 3 errors" in out, out
+    assert "ERROR at teardown of test_leaks_a_server" in out
+    assert "left open: <edgeloc.sim.emulators.pty.PtyServer" in out
+    assert "thread still running" in out
+    assert "left open -> pipe:" in out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -398,3 +399,11 @@ def test_emulator_survives_any_host_bytes(chunks: list[bytes]) -> None:
         t += 0.1  # past the inter-byte reset: each chunk stands alone
     out += dev.transmit(t + 0.1)
     assert any(isinstance(m, Telegram) and m.code == codec.STATUS for m in frames(out))
+
+
+def test_spy_url_wraps_the_real_port(pty_device, capsys) -> None:
+    server = pty_device(SickLms200Emulator(power_on_baud=500000, units_mm=True))
+    with Lms200(f"spy://{server.path}", baud=500000, **FAST) as sick:
+        assert_whole_and_right([sick.read(1.0)])
+    dump = capsys.readouterr().err  # spy's hexdump, e.g. our stop-stream telegram
+    assert re.search(r"TX +0000 +02 00 02 00 20 25 35 08", dump)

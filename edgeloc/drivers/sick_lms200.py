@@ -415,10 +415,10 @@ class Lms200:
             return
         if message.code == codec.POWER_ON:
             self.counters.power_ups += 1
-            self._note("power-up telegram: the LMS restarted, initialising again")
             if self._session is None or self.state == self.STREAMING:
+                self._note("power-up telegram: the LMS restarted, initialising again")
                 self._start_session()
-            return
+            return  # during a session: it has just booted, the session goes on
         if self._session is not None:  # replies matter only to a running session
             self._replies.append(message)
 
