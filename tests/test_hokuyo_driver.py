@@ -124,9 +124,9 @@ def test_streams_at_10_hz_over_pty_with_correct_ranges(pty_device) -> None:
     assert counters.checksum_errors == 0 and counters.dropped_bytes == 0
     assert counters.scans == len(scans)
     # host receive time and the TM-mapped sensor time agree: the scan is sent ~71 ms after
-    # step 0 (steps up to 725 of 1024 at 100 ms per turn)
+    # step 0 (steps up to 725 of 1024 at 100 ms per turn), plus however late we polled
     lag = [s.host_time - s.sensor_time for s in scans]
-    assert all(0.05 < x < 0.2 for x in lag), lag
+    assert all(0.05 < x < 0.6 for x in lag), lag
 
 
 def test_cluster_and_skip_via_url_handler() -> None:
@@ -160,7 +160,7 @@ def test_timestamp_unwrapped_across_24_bit_wrap() -> None:
     unwrapped = [s.device_time_ms for s in scans]
     assert any(b < a for a, b in itertools.pairwise(raw))  # the wire value wrapped
     assert all(b - a in (99, 100, 101) for a, b in itertools.pairwise(unwrapped))
-    assert all(0.05 < s.host_time - s.sensor_time < 0.2 for s in scans)
+    assert all(0.05 < s.host_time - s.sensor_time < 0.6 for s in scans)
 
 
 def test_bad_serial_checksum_tolerated_and_stuck_time_adjust_recovered() -> None:
@@ -244,7 +244,7 @@ def test_unplug_replug_mid_stream_over_pty(pty_device) -> None:
 
 
 def test_unplug_replug_via_url_handler() -> None:
-    with HokuyoUrg(_params(_url("unplug_after=3&replug_after=0.15"))) as urg:
+    with HokuyoUrg(_params(_url("unplug_every=0.4&replug_after=0.15"))) as urg:
         scans = _collect(urg, 3.0, _after_reconnect(urg, 1))
         counters = urg.counters
     assert counters.disconnects >= 1 and counters.reconnects >= 1

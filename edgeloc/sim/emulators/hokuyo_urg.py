@@ -45,7 +45,7 @@ SS_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 NO_RETURN_CODE = 0  #: SPEC: "object possibly at 22 m", i.e. beyond range
 TOO_CLOSE_CODE = 7
 NOT_MEASURABLE_CODE = 19
-MAX_BACKLOG_SCANS = 1  # after a pause (wire busy, unplugged) only the newest due scan goes out
+MAX_BACKLOG_SCANS = 5  # after a longer pause (host gone, line unpumped) older scans are lost
 
 VERSION = (
     ("VEND", "Hokuyo Automatic Co.,Ltd."),
