@@ -283,3 +283,14 @@ def test_steering_by_a_believed_pose_stops_where_the_belief_says():
     result = drive_route(sc, max_time=60)
     assert result.finished
     assert sc.stops[0].true_pose[:2] == pytest.approx([1.3, 0.0], abs=0.05)
+
+
+def test_camera_source_renders_at_the_callers_time():
+    pytest.importorskip("cv2")
+    x, y, yaw = DEFAULT.landmarks[0].true_pose
+    sc = Scenario(DEFAULT, seed=0, autopilot=False, lasers={}, start=(x, y, yaw))
+    source = sc.camera_source(epoch=10.0)
+    frame = source(10.5)
+    assert sc.now == pytest.approx(0.5)
+    assert frame.rgb.shape == (480, 640, 3) and frame.depth_raw.shape == (480, 640)
+    assert 0 in [c.index for c in frame.info.codes if c.fully_in_view]

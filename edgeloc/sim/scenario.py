@@ -517,6 +517,20 @@ class Scenario:
             v, w = self.velocity
             return self._renderer.render(self.T_map_camera(), linear_velocity=v, angular_velocity=w)
 
+    def camera_source(self, *, epoch: float | None = None) -> Callable[[float], Any]:
+        """A ``source(now) -> CameraFrame | None`` for a Kinect fake; clock as in
+        :meth:`range_source` (advances the scenario to ``now`` first)."""
+        offset = [None if epoch is None else -float(epoch)]
+
+        def source(now: float) -> CameraFrame | None:
+            with self._lock:
+                if offset[0] is None:
+                    offset[0] = self.now - now
+                self.advance_to(now + offset[0])
+                return self.camera_frame()
+
+        return source
+
     # ----------------------------------------------------------------- events
 
     def inject(self, event: Event) -> None:
