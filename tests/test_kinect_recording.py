@@ -112,3 +112,21 @@ def test_real_frames_convert_to_a_recording(tmp_path):
     for f, d in zip(frames, depths, strict=True):
         assert np.array_equal(d, f.depth)
         assert 0.01 < np.mean(d == 2047) < 0.08  # the README's 1-7 % holes
+
+
+def test_record_sim_writes_a_replayable_recording(tmp_path, capsys):
+    pytest.importorskip("edgeloc.sim.scenario", reason="simulator (edgeloc.sim) not in the tree")
+    pytest.importorskip("edgeloc.sim.camera", reason="simulator camera not in the tree")
+    from edgeloc.runtime.cli import main
+
+    out = tmp_path / "rec"
+    assert main(["record", "kinect", str(out), "--frames", "2", "--sim"]) == 0
+    assert capsys.readouterr().out.strip() == f"{out}: 2 frames"
+    rec = Recording(out)
+    assert [e.kind for e in rec.entries] == ["a", "d", "r", "d", "r", "a"]
+    assert [e.timestamp for e in rec.of_kind("d")] == [2_000_000, 4_000_000]
+    assert rec.tilt(rec.entries[0]) == RawTilt(0, 0, 819, 0, 0)  # facing up
+    raw = rec.depth(rec.of_kind("d")[0])
+    valid = raw[raw < 2047]
+    assert valid.size > raw.size // 2 and 600 < np.median(valid) < 1000  # a ceiling ~1.8 m up
+    assert rec.rgb(rec.of_kind("r")[1]).std() > 1.0
