@@ -1,0 +1,270 @@
+"""What a landmark fix does to AMCL: the paper's reset, or our gated fusion.
+
+A :class:`LandmarkFix` is the robot pose the ceiling codes of one camera frame give
+(averaged over the codes seen), with its covariance. The fusion first stabilises it with
+the Kalman filter (:mod:`edgeloc.core.kalman`), then applies the configured policy:
+
+``paper``
+    Clear the particles and re-initialise them as a low-covariance Gaussian around the
+    filtered fix, every time (the paper's §III-E). When AMCL was already right this swaps
+    a good estimate for the landmarks' placement and calibration error (the paper's Fig. 6:
+    5.4 → 9.4 cm).
+
+``gated`` (default)
+    Compare the fix with the AMCL estimate by the Mahalanobis distance of the difference
+    under the sum of both covariances.
+
+    * Consistent (d² ≤ ``gate_chi2``): the fix is one more measurement. Each particle's
+      weight is multiplied by the fix's Gaussian likelihood at that particle; if that
+      leaves too few effective particles, a share is re-drawn from the fused Gaussian
+      (information-weighted mean of the two). The estimate then lies between AMCL and the
+      fix as their covariances say, so it is never worse than either alone.
+    * Inconsistent: either AMCL is lost (kidnapping, a changed environment) or the fix is
+      wrong (a misplaced or forged code, a misread). Reset AMCL to the fix only on evidence
+      that AMCL is the one that is wrong: ``reset_codes`` or more codes agree in the fix;
+      or ``reset_consecutive`` consecutive inconsistent fixes agree with each other on the
+      correction (map-frame transform from AMCL's pose to the fix's); or the laser fits
+      better at the fix than at the AMCL pose by ``reset_fit_margin``. Otherwise reject it.
+
+``off``
+    Ignore fixes (AMCL alone).
+
+Every decision is returned as a :class:`FusionDecision` with its reason, logged at debug
+level on ``edgeloc.fusion``, and counted in :attr:`LandmarkFusion.counts`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from edgeloc.core.amcl import Amcl, gaussian_poses
+from edgeloc.core.geometry import (
+    angle_diff,
+    information_weighted_mean,
+    se2_between,
+    se2_compose,
+    se2_inverse,
+)
+from edgeloc.core.kalman import FixFilter, KalmanParams
+from edgeloc.core.resample import effective_sample_size
+from edgeloc.core.sensor_model import RangeScan
+from edgeloc.schema import key, section
+
+Array = NDArray[np.float64]
+log = logging.getLogger("edgeloc.fusion")
+
+
+@section("fusion", "How landmark fixes correct AMCL (policy and its gate)")
+@dataclass(frozen=True)
+class FusionParams:
+    policy: str = key(
+        "gated",
+        "paper: reset AMCL at every fix; gated: Mahalanobis gate, fuse or reset on evidence; "
+        "off: ignore fixes",
+        choices=("gated", "paper", "off"),
+    )
+    gate_chi2: float = key(11.34, "Mahalanobis² gate (chi² with 3 dof: 11.34 = 99 %)", minimum=0.1)
+    paper_sigma: tuple[float, float, float] = key(
+        (0.05, 0.05, 2.0), "paper policy: std of the re-initialised cloud", unit="m, m, deg"
+    )
+    reset_sigma: tuple[float, float, float] = key(
+        (0.10, 0.10, 5.0), "gated reset: minimum std of the re-initialised cloud", unit="m, m, deg"
+    )
+    min_fix_sigma: tuple[float, float, float] = key(
+        (0.03, 0.03, 1.0),
+        "floor on a filtered fix's std (landmark placement and camera calibration error)",
+        unit="m, m, deg",
+    )
+    reset_codes: int = key(2, "this many codes agreeing in one fix justify a reset", minimum=1)
+    reset_consecutive: int = key(
+        3, "this many consecutive agreeing inconsistent fixes justify a reset", minimum=1
+    )
+    agree_distance: float = key(
+        0.3, "two corrections agree within this distance…", unit="m", minimum=0.0
+    )
+    agree_angle: float = key(10.0, "…and this angle", unit="deg", minimum=0.0)
+    reset_fit_margin: float = key(
+        0.3,
+        "laser fit (mean log-likelihood per beam) at the fix must beat AMCL's by this much",
+        minimum=0.0,
+    )
+    min_effective_share: float = key(
+        0.1,
+        "after fusing, redraw particles from the fused Gaussian when fewer than this share "
+        "of them remain effective",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    redraw_share: float = key(
+        0.5, "share of the particles redrawn in that case", minimum=0.0, maximum=1.0
+    )
+
+
+@dataclass(frozen=True)
+class LandmarkFix:
+    """Robot pose from the ceiling codes of one camera frame."""
+
+    pose: tuple[float, float, float]
+    covariance: Array  # 3x3
+    codes: int  # how many codes agreed in this fix
+    t: float
+
+
+@dataclass(frozen=True)
+class FusionDecision:
+    t: float
+    action: str  # "fuse", "reset", "reject", "ignore"
+    reason: str
+    mahalanobis2: float
+    fix: Array
+    amcl: Array
+
+
+def _diag_var(sigma: tuple[float, float, float]) -> Array:
+    return np.diag([sigma[0] ** 2, sigma[1] ** 2, math.radians(sigma[2]) ** 2])
+
+
+def mahalanobis2(a: ArrayLike, cov_a: ArrayLike, b: ArrayLike, cov_b: ArrayLike) -> float:
+    """Squared Mahalanobis distance of pose ``b - a`` (yaw wrapped) under ``cov_a + cov_b``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    d = b - a
+    d[2] = float(angle_diff(b[2], a[2]))
+    s = np.asarray(cov_a, dtype=np.float64) + np.asarray(cov_b, dtype=np.float64)
+    return float(d @ np.linalg.solve(s, d))
+
+
+def pose_log_likelihood(particles: Array, mean: ArrayLike, cov: ArrayLike) -> Array:
+    """Gaussian log-likelihood (up to a constant) of a pose measurement at each particle."""
+    m = np.asarray(mean, dtype=np.float64)
+    d = particles - m
+    d[:, 2] = angle_diff(particles[:, 2], m[2])
+    info = np.linalg.inv(np.asarray(cov, dtype=np.float64))
+    return -0.5 * np.einsum("ni,ij,nj->n", d, info, d)
+
+
+@dataclass
+class _Pending:
+    """Inconsistent fixes waiting for corroboration, as map-frame corrections."""
+
+    corrections: list[Array] = field(default_factory=list)
+
+
+class LandmarkFusion:
+    """Applies landmark fixes to an :class:`Amcl` according to :class:`FusionParams`."""
+
+    def __init__(
+        self, params: FusionParams, kalman: KalmanParams, rng: np.random.Generator
+    ) -> None:
+        self.params = params
+        self.filter = FixFilter(kalman)
+        self.rng = rng
+        self.counts: Counter[str] = Counter()
+        self.decisions: list[FusionDecision] = []
+        self._pending = _Pending()
+        self._last_odom: Array | None = None
+
+    def _decide(
+        self, t: float, action: str, reason: str, d2: float, fix: Array, amcl: Array
+    ) -> FusionDecision:
+        decision = FusionDecision(t, action, reason, d2, fix, amcl)
+        self.counts[action] += 1
+        self.counts[f"{action}: {reason}"] += 1
+        self.decisions.append(decision)
+        log.debug(
+            "t=%.2f %s (%s) d2=%.1f fix=(%.2f, %.2f, %.1f°) amcl=(%.2f, %.2f, %.1f°)",
+            t, action, reason, d2, fix[0], fix[1], math.degrees(fix[2]),
+            amcl[0], amcl[1], math.degrees(amcl[2]),
+        )  # fmt: skip
+        return decision
+
+    def apply(
+        self,
+        amcl: Amcl,
+        fix: LandmarkFix,
+        odom: ArrayLike,
+        scans: list[RangeScan] | None = None,
+    ) -> FusionDecision:
+        """Feed one fix taken at odometry pose ``odom``; ``scans`` enable the laser-fit test."""
+        odom = np.asarray(odom, dtype=np.float64)
+        motion = (
+            None if self._last_odom is None else se2_compose(se2_inverse(self._last_odom), odom)
+        )
+        self._last_odom = odom
+        filtered = self.filter.update(fix.pose, fix.covariance, fix.t, motion)
+        z = filtered.pose
+        r = filtered.covariance
+        floor = np.diag(_diag_var(self.params.min_fix_sigma))
+        r = r + np.diag(np.maximum(floor - np.diag(r), 0.0))
+        current = amcl.pose_at(odom)
+        policy = self.params.policy
+        if policy == "off":
+            return self._decide(fix.t, "ignore", "policy off", math.nan, z, current)
+        if policy == "paper":
+            amcl.reset(z, _diag_var(self.params.paper_sigma))
+            amcl.move_to(odom)
+            return self._decide(fix.t, "reset", "paper: every fix", math.nan, z, current)
+        est = amcl.estimate
+        d2 = mahalanobis2(current, est.covariance, z, r)
+        if d2 <= self.params.gate_chi2:
+            self._pending.corrections.clear()
+            self._fuse(amcl, current, est.covariance, z, r)
+            return self._decide(fix.t, "fuse", "consistent", d2, z, current)
+        reason = self._reset_evidence(amcl, fix, z, current, scans)
+        if reason is None:
+            return self._decide(
+                fix.t, "reject", "inconsistent, no evidence AMCL is lost", d2, z, current
+            )
+        self._pending.corrections.clear()
+        cov = r + _diag_var(self.params.reset_sigma)
+        amcl.reset(z, cov)
+        amcl.move_to(odom)
+        return self._decide(fix.t, "reset", reason, d2, z, current)
+
+    def _fuse(self, amcl: Amcl, current: Array, p: Array, z: Array, r: Array) -> None:
+        # The particles sit at the last filter update; move the fix back there.
+        back = se2_compose(z, se2_inverse(se2_between(amcl.estimate.pose, current)))
+        amcl.reweight(pose_log_likelihood(amcl.particles, back, r))
+        n = amcl.particles.shape[0]
+        if effective_sample_size(amcl.weights) < self.params.min_effective_share * n:
+            mean, cov = information_weighted_mean(
+                np.stack([amcl.estimate.pose, back]), np.stack([p + 1e-9 * np.eye(3), r])
+            )
+            k = int(self.params.redraw_share * n)
+            amcl.inject(gaussian_poses(mean, cov, k, self.rng))
+
+    def _reset_evidence(
+        self,
+        amcl: Amcl,
+        fix: LandmarkFix,
+        z: Array,
+        current: Array,
+        scans: list[RangeScan] | None,
+    ) -> str | None:
+        p = self.params
+        if fix.codes >= p.reset_codes:
+            return f"{fix.codes} codes agree"
+        correction = se2_compose(z, se2_inverse(current))  # map-frame: AMCL pose → fix
+        pending = self._pending.corrections
+        if pending:
+            last = pending[-1]
+            agree = math.hypot(
+                correction[0] - last[0], correction[1] - last[1]
+            ) <= p.agree_distance and abs(
+                float(angle_diff(correction[2], last[2]))
+            ) <= math.radians(p.agree_angle)
+            if not agree:
+                pending.clear()
+        pending.append(correction)
+        if len(pending) >= p.reset_consecutive:
+            return f"{len(pending)} consecutive fixes agree"
+        if scans:
+            fit = amcl.fit(np.stack([z, current]), scans)
+            if fit[0] > fit[1] + p.reset_fit_margin:
+                return f"laser fits better at the fix ({fit[0]:.2f} vs {fit[1]:.2f})"
+        return None
