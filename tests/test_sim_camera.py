@@ -340,3 +340,21 @@ def test_scalar_speed_is_along_the_robot_forward_axis() -> None:
     # forward = image up: 1 m/s over 1/30 s at 1.75 m smears 10 px along the columns
     (ax, ay), (sx, sy) = gradient_energy(a), gradient_energy(still)
     assert ay / sy < 0.6 * (ax / sx)  # much more detail lost across the motion
+
+
+def test_gap_without_ceiling_is_grey_and_has_no_depth() -> None:
+    # two patches of one height and texture with a 1 m gap between them (over a wall, say)
+    left = CeilingPlane(np.array([[-5.0, 0.5], [5.0, 0.5], [5.0, 5.0], [-5.0, 5.0]]), CEILING)
+    right = CeilingPlane(np.array([[-5.0, -5.0], [5.0, -5.0], [5.0, -0.5], [-5.0, -0.5]]), CEILING)
+    scene = CeilingScene(planes=[left, right], texture_seed=1)
+    model = CameraModel(effects=QUIET)
+    frame = CameraRenderer(scene, model).render(upward_camera(0.0, 0.0, 0.0, CAMERA_Z))
+    # camera x = map +y: the gap |y| < 0.5 m spans |u - cx| < 525 * 0.5 / 1.75 = 150 px
+    depth = frame.depth_raw
+    assert (depth[:, 200:430] == RAW_NO_DATA).all()  # depth camera: cx 314.5, f 575.8
+    expected = int(model.disparity.to_raw(np.array([CEILING - CAMERA_Z]))[0])
+    assert (depth[:, :120] == expected).mean() > 0.99
+    grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    detail = grey - cv2.GaussianBlur(grey, (0, 0), 4.0)
+    gap, ceiling = detail[20:460, 220:420], detail[20:460, 20:120]
+    assert gap.std() < 0.8 * ceiling.std()  # plain grey: noise only, no tile grid
