@@ -428,3 +428,23 @@ def test_device_going_silent_mid_stream_is_counted_and_reported(pty_device) -> N
         server.line.faults.spec = FaultSpec()  # it recovers: so does the driver
         urg.read(1.5)
         assert urg.counters.reconnects >= 1
+
+
+def test_hokuyo_config_section() -> None:
+    from edgeloc.runtime import config
+
+    assert config.defaults().get(UrgParams) == UrgParams()
+    cfg = config.load(
+        environ={"EDGELOC_HOKUYO__CLUSTER": "3"},
+        system_path=None,
+        overrides={"hokuyo": {"port": "urg04lx://x", "skip": 1}},
+    )
+    assert (cfg.hokuyo.port, cfg.hokuyo.cluster, cfg.hokuyo.skip) == ("urg04lx://x", 3, 1)
+    with pytest.raises(ConfigError, match=r"hokuyo\.first_step: 700 is after last_step 600"):
+        config.load(
+            environ={},
+            system_path=None,
+            overrides={"hokuyo": {"first_step": 700, "last_step": 600}},
+        )
+    with pytest.raises(ConfigError, match="skip"):
+        config.load(environ={}, system_path=None, overrides={"hokuyo": {"skip": 10}})
