@@ -230,6 +230,22 @@ def test_garbled_stream_counts_errors_and_delivers_only_intact_scans() -> None:
     assert counters.dropped_bytes > 0
 
 
+def test_dropped_bytes_cost_only_the_hit_scans() -> None:
+    with HokuyoUrg(_params(_url("scip=2.0"))) as urg:
+        from edgeloc.sim.emulators import urlhandler
+
+        line = urlhandler.device(urg.params.port)
+        assert line is not None
+        line.faults.spec = FaultSpec(drop_rate=0.0005, seed=5)
+        scans = _collect(urg, 3.0, lambda s: len(s) >= 4 and urg.counters.malformed > 0)
+        counters = urg.counters
+    assert len(scans) >= 4
+    for scan in scans:
+        _assert_intact(scan)
+    assert counters.malformed >= 1 and counters.dropped_bytes > 0
+    assert counters.reconnects == 0
+
+
 def test_unplug_replug_mid_stream_over_pty(pty_device) -> None:
     faults = FaultSpec(unplug_after_scans=4, replug_after_s=0.2)
     server = pty_device(UrgEmulator(), faults=faults, link=True)
