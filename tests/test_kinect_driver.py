@@ -316,6 +316,20 @@ def test_frames_are_paired_copied_converted_and_carry_tilt(device):
     assert check is not None and check.ok and check.angle_deg == pytest.approx(0.0)
 
 
+def test_a_frame_missing_from_one_stream_is_dropped_and_counted(device):
+    s = device(script(n=4))
+    del s.rgb[1], s.rgb_timestamps[1]  # the second RGB frame never arrives
+    kinect = Kinect(settings(), CAMERA, clock=FakeClock())
+    try:
+        wait_for(fake.blocked.is_set)
+        frames = drain(kinect, 3)
+    finally:
+        kinect.close()
+    assert [f.depth_timestamp for f in frames] == [PERIOD, 3 * PERIOD, 4 * PERIOD]
+    assert [int(f.depth_raw[9, 9]) for f in frames] == [600, 700, 750]
+    assert kinect.stats.unpaired == 1
+
+
 def test_frames_alias_the_binding_buffers_unless_copied(device):
     device(script(n=4))
     first = fake.sync_get_depth()[0]

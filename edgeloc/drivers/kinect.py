@@ -1,27 +1,35 @@
 """Kinect v1 over libfreenect's Python binding (``freenect``), without ever blocking the loop.
 
-What the binding does (``shared/reference/kinect-freenect.md``; measured here, see below):
+What the binding does (``shared/reference/kinect-freenect.md``, and measured here):
 
-* ``sync_get_depth``/``sync_get_video`` return ``(array, timestamp)`` or ``None`` when there is
-  no device, and **block forever** when frames stop (device gone, fakenect at the end of a
-  recording). The arrays alias libfreenect_sync's triple buffers and change ~2 calls later.
-* The sync calls release the GIL, so a blocked call does not freeze the interpreter, but it
-  can never be woken: ``sync_stop()`` returns at once and frees the buffers the blocked call
-  waits on, the stuck thread stays stuck (a leak on freed memory), and an in-process restart
-  under fakenect blocks again because the library's playback state is process-global.
+* ``sync_get_depth``/``sync_get_video`` return ``(array, timestamp)``, or ``None`` when there
+  is no device, and **block forever** when frames stop (device gone, fakenect at the end of
+  a recording). The arrays alias libfreenect_sync's triple buffers (changed ~2 calls later).
+* The sync calls release the GIL, so a blocked call does not freeze the interpreter, but
+  nothing can wake it: ``sync_stop()`` returns at once (its library thread has already
+  ended) and frees the buffers the blocked call waits on; the thread stays stuck, and an
+  in-process restart under fakenect blocks again because playback state is process-global.
+  When the library thread itself is wedged, ``sync_stop()`` hangs in ``pthread_join``.
 
-So capture runs in a **child process** by default (``capture = "process"``): frames cross
-through a shared-memory slot ring with a small control pipe, ``poll()`` only reads what is
-waiting, a stall is detected by deadline (:class:`DeviceTimeout`), a dead child is
-:class:`Disconnected`, and recovery kills the child and starts a fresh one (fresh library
-state) after a bounded exponential backoff. ``capture = "thread"`` is kept for hosts that
-cannot spawn processes; it recovers from a clean failure but leaks a thread on a hard stall.
+So capture runs in a **child process** by default (``capture = "process"``): a plain
+``python -c`` subprocess that reads both streams (one reader thread each: a stream starts
+only at its first call, and each call waits for a newer frame), pairs them by device
+timestamp, converts depth, and writes each frame into a shared-memory slot; the pipe carries
+only small messages. ``poll()`` reads what is waiting and hands out zero-copy read-only
+views; a slot is reused once its frame is gone. A stall is caught by deadline
+(:class:`DeviceTimeout`), a dead child is :class:`Disconnected`, ``None`` from the binding is
+:class:`DeviceUnavailable`; recovery kills the child (SIGKILL: it may sit in C code) and
+starts a fresh one — a fresh library — after a bounded exponential backoff.
+``capture = "thread"`` runs the same loop in threads of this process: cheaper, recovers from
+clean failures, but leaks the stuck readers on a hard stall and reports a wedged library
+(``sync_stop`` not returning) as :class:`Disconnected` instead of restarting.
 
 Depth: ``registered`` asks the device for ``DEPTH_REGISTERED`` (mm, already in RGB pixels);
 ``11bit`` takes raw disparity, converts it with the configured
 :class:`~edgeloc.core.depth.DisparityModel` and re-projects it into the RGB image with the
-``[camera]`` intrinsics and depth→RGB offset (:func:`register_depth`). Debian's fakenect 0.5.3
-aborts on the mm formats, so tests and recordings use ``11bit``.
+``[camera]`` intrinsics and depth→RGB offset (:class:`DepthRegistration`). Debian's fakenect
+0.5.3 aborts on the mm formats, so tests and recordings use ``11bit``. The accelerometer is
+read with ``freenect_sync_get_tilt_state`` through ctypes (the binding does not wrap it).
 """
 
 from __future__ import annotations
@@ -530,13 +538,15 @@ def capture_loop(
     should_stop: Callable[[], bool],
     clock: Clock = time.monotonic,
     threads: list[threading.Thread] | None = None,
+    counters: dict[str, int] | None = None,
 ) -> None:
     """Read, copy, pair and convert frames until ``should_stop()``; raise Unavailable on None.
 
     One reader thread per stream: each sync call blocks until a frame newer than the last
     one handed out exists, and a stream is only started by its first call, so reading both
     from one thread would lose frames of one stream while waiting on the other. Arrays are
-    copied at once — the binding's arrays are the library's reused buffers.
+    copied at once — the binding's arrays are the library's reused buffers. ``threads``
+    receives the reader threads, ``counters["unpaired"]`` the frames the pairer dropped.
     """
     fm = binding.module
     depth_fmt = DEPTH_REGISTERED if job.conversion.depth_format == "registered" else DEPTH_11BIT
@@ -585,11 +595,14 @@ def capture_loop(
             if kind == "error":
                 raise array
             if array is None:
-                raise Unavailable(f"sync_get_{kind} returned None (no Kinect at {job.index})")
+                call = "sync_get_depth" if kind == "depth" else "sync_get_video"
+                raise Unavailable(f"{call} returned None (no Kinect at index {job.index})")
             if kind == "depth":
                 pairer.add_depth(array, timestamp, received)
             else:
                 pairer.add_rgb(array, timestamp, received)
+            if counters is not None:
+                counters["unpaired"] = pairer.unpaired
             now = clock()
             if now >= next_tilt:
                 next_tilt = now + job.tilt_period_s
@@ -643,8 +656,8 @@ class _ThreadWorker:
         self._event: _Event | None = None
         self._binding = binding
         self._readers: list[threading.Thread] = []
+        self._counts: dict[str, int] = {"unpaired": 0}
         self.dropped = 0
-        self.unpaired = 0
         self.leaked = 0
         self.cpu_s = 0.0
         self._thread = threading.Thread(
@@ -660,11 +673,23 @@ class _ThreadWorker:
 
     def _run(self, job: CaptureJob, clock: Clock) -> None:
         try:
-            capture_loop(self._binding, job, self._emit, self._stop.is_set, clock, self._readers)
+            capture_loop(
+                self._binding,
+                job,
+                self._emit,
+                self._stop.is_set,
+                clock,
+                self._readers,
+                self._counts,
+            )
         except Unavailable as exc:
             self._event = _Event("unavailable", str(exc))
         except Exception as exc:  # the worker reports, the driver decides
             self._event = _Event("error", f"{type(exc).__name__}: {exc}")
+
+    @property
+    def unpaired(self) -> int:
+        return self._counts["unpaired"]
 
     def collect(self) -> tuple[list[KinectFrame], _Event | None]:
         with self._lock:
@@ -731,6 +756,7 @@ def _child_main(conn: Any, shm_path: str, slots: int, job: CaptureJob) -> None:
     stop = False
     dropped = 0
     cpu_base: float | None = None  # CPU counted from the first frame on (not start-up)
+    counts = {"unpaired": 0}
 
     def drain() -> None:
         nonlocal stop
@@ -769,13 +795,14 @@ def _child_main(conn: Any, shm_path: str, slots: int, job: CaptureJob) -> None:
                 frame.sequence,
                 frame.tilt,
             )
-            conn.send(("frame", slot, meta, dropped, time.process_time() - cpu_base))
+            cpu = time.process_time() - cpu_base
+            conn.send(("frame", slot, meta, (dropped, counts["unpaired"]), cpu))
 
         def should_stop() -> bool:
             drain()
             return stop
 
-        capture_loop(binding, job, emit, should_stop)
+        capture_loop(binding, job, emit, should_stop, counters=counts)
         binding.module.sync_stop()
         conn.send(("stopped", time.process_time() - (cpu_base or time.process_time())))
     except Unavailable as exc:
@@ -854,7 +881,7 @@ class _ProcessWorker:
         return frames, event
 
     def _take(self, msg: tuple[Any, ...]) -> None:
-        _, slot, meta, child_dropped, cpu = msg
+        _, slot, meta, (child_dropped, self.unpaired), cpu = msg
         # Zero-copy: the frame's arrays are read-only views of the slot, and the slot goes
         # back to the child only when the last of them is gone (finalizer on their base).
         block = np.frombuffer(self._buf, np.uint8, SLOT_BYTES, slot * SLOT_BYTES)
@@ -944,6 +971,7 @@ class Kinect:
         self._last_tilt: TiltState | None = None
         self._stopping: _ThreadWorker | None = None
         self._cpu_before = 0.0
+        self._unpaired_before = 0
         self._binding = load_binding(settings.binding, self.name)
         try:
             devices = count_devices(self._binding.module)
@@ -1047,6 +1075,7 @@ class Kinect:
             return []
         frames, event = self._worker.collect()
         self.stats.worker_cpu_s = self._cpu_before + self._worker.cpu_s
+        self.stats.unpaired = self._unpaired_before + self._worker.unpaired
         if frames:
             self.stats.frames += len(frames)
             self._deadline = now + self.settings.stall_timeout_s
@@ -1082,6 +1111,7 @@ class Kinect:
         self._stop_worker(timeout=0.0)  # never wait in poll(): a process is killed at once
         if worker is not None:
             self._cpu_before += worker.cpu_s
+            self._unpaired_before += worker.unpaired
         delay = self._backoff.next()
         self._restart_at = now + delay
         log.warning("%s: %s; restarting capture in %.2g s", self.name, error.cause, delay)
