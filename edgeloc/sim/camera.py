@@ -415,7 +415,8 @@ class CameraRenderer:
 
     Each :meth:`render` call draws fresh sensor noise from the renderer's generator, so two
     renderers built with the same seed give identical frames for the same sequence of
-    calls.
+    calls. Frames own their arrays (safe to keep); the renderer reuses scratch buffers,
+    so one renderer must not be used from two threads at once.
     """
 
     def __init__(self, scene: CeilingScene, model: CameraModel | None = None, seed: int = 0):
@@ -474,6 +475,7 @@ class CameraRenderer:
         self._work = np.empty((h, w), np.float32)
         self._work2 = np.empty((h, w), np.float32)
         self._index = np.empty((h, w), np.int32)
+        self._levels = np.empty((h, w), np.uint16)  # 12-bit sensor values
         self._mask = np.empty((h, w), np.uint8)
 
     # ---------------------------------------------------------------- public
@@ -739,8 +741,8 @@ class CameraRenderer:
         rad += sig
         rad *= np.float32(fx.GAMMA_LEVELS - 1)
         np.clip(rad, 0.0, fx.GAMMA_LEVELS - 1, out=rad)
-        self._index[...] = rad
-        mosaic = np.take(self._gamma, self._index)
+        self._levels[...] = rad
+        mosaic = self._gamma[self._levels]
         rgb = cv2.cvtColor(mosaic, fx.BAYER_TO_RGB)
         if e.jpeg_quality is not None:
             ok, buf = cv2.imencode(".jpg", rgb, [cv2.IMWRITE_JPEG_QUALITY, int(e.jpeg_quality)])
