@@ -294,3 +294,14 @@ def test_camera_source_renders_at_the_callers_time():
     assert sc.now == pytest.approx(0.5)
     assert frame.rgb.shape == (480, 640, 3) and frame.depth_raw.shape == (480, 640)
     assert 0 in [c.index for c in frame.info.codes if c.fully_in_view]
+
+
+def test_scenario_from_the_sim_config_section():
+    from edgeloc.runtime import config
+
+    cfg = config.merge([config.Layer("t", {"sim": {"changed": True, "sick_resolution": 1.0}})])
+    sc = Scenario.from_params(cfg.sim, base=cfg.sim_base, odometry=cfg.sim_odometry)
+    assert sc.world.applied == DEFAULT.variants["changed"]
+    assert sc.lasers["sick"].count == 181
+    with pytest.raises(ConfigError, match=r"sim\.sick_resolution: 0\.25 is not one of"):
+        config.merge([config.Layer("t", {"sim": {"sick_resolution": 0.25}})])
