@@ -1,10 +1,11 @@
 """Simulated laser range finders: vectorised ray casting plus each device's quirks.
 
 * **SICK LMS200** (front): 180° scan, 0.5° (361 beams, two interlaced mirror turns) or 1°
-  (181 beams); beam 0 points right, counter-clockwise. mm mode, 13-bit values, 8.191 m
-  maximum; beyond it the device reports ``0x1FF7`` ("measured value > max"), no echo at all
-  is ``0x1FFF``. About 1 cm noise. Mirror at 75 Hz; at 38400 baud the serial line limits a
-  361-value scan to one per ``732 * 10 / 38400 = 0.19 s``.
+  (181 beams); beam 0 points right, counter-clockwise. mm mode, 13-bit values (8.191 m);
+  the top nine values are codes, so 8.182 m is the longest distance. Nothing within range
+  gives ``0x1FF7`` ("measured value > max"), a lost echo (grazing incidence, random
+  dropout) ``0x1FFF``. About 1 cm noise. Mirror at 75 Hz; at 38400 baud the serial line
+  limits a 361-value scan to one per ``732 * 10 / 38400 = 0.19 s``.
 * **Hokuyo URG-04LX** (rear): steps 44…725 of 1024 per turn (682 beams, 239.8°), step 384
   straight ahead, angle = (step - 384) · 2π/1024; 10 Hz (97.66 µs per step). Distances
   20…4095 mm; error codes below 20: ``0`` no echo in range (driver: +inf), ``1`` too close /
