@@ -52,12 +52,13 @@ while time.monotonic() < end and not replay:
     time.sleep(0.005)
 check = kinect.orientation()
 kinect.close()
-np.savez(
-    out,
-    rgb=np.stack([f.rgb for f in frames]),
-    raw=np.stack([f.depth_raw for f in frames]),
-    depth_m=np.stack([f.depth_m for f in frames]),
-)
+if frames:
+    np.savez(
+        out,
+        rgb=np.stack([f.rgb for f in frames]),
+        raw=np.stack([f.depth_raw for f in frames]),
+        depth_m=np.stack([f.depth_m for f in frames]),
+    )
 print(json.dumps({
     "errors": errors,
     "depth_ts": [f.depth_timestamp for f in frames],
@@ -177,6 +178,16 @@ def test_real_kinect_frames_through_thread_capture(shim, tmp_path):
     assert result["errors"] == [["DeviceTimeout", "no frame for 0.3 s (stalled stream)", 3]]
     # this recording's accelerometer says "level" (+y): not facing the ceiling
     assert result["orientation_ok"] is False
+
+
+def test_a_crash_inside_libfreenect_kills_only_the_capture_process(shim, tmp_path):
+    # fakenect 0.5.3 aborts (SIGABRT) on DEPTH_REGISTERED: the driver reports and survives
+    frames, _ = synthetic_frames(1)
+    recording = write_recording(tmp_path / "rec", frames, tilt=UP)
+    settings = {"depth_format": "registered", "capture": "process"}
+    out = tmp_path / "out.npz"
+    result = run_driver(recording, shim, out, settings=settings, seconds=10.0, until_replay=False)
+    assert result["errors"] == [["Disconnected", "capture process killed by SIGABRT", 0]]
 
 
 def test_record_command_re_records_a_replay_byte_for_byte(shim, tmp_path):

@@ -44,6 +44,7 @@ import math
 import mmap
 import os
 import queue
+import signal
 import socket
 import subprocess
 import sys
@@ -875,7 +876,7 @@ class _ProcessWorker:
         except (EOFError, OSError):
             event = None  # reported below from the exit code
         if event is None and self._proc.poll() is not None:
-            event = _Event("exited", f"capture process exited with code {self._proc.returncode}")
+            event = _Event("exited", _exit_reason(self._proc.returncode))
         frames = list(self._frames)
         self._frames.clear()
         return frames, event
@@ -932,6 +933,13 @@ class _ProcessWorker:
         with contextlib.suppress(BufferError):
             self._buf.close()
         return True
+
+
+def _exit_reason(code: int) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"capture process killed by {signal.Signals(-code).name}"
+    return f"capture process exited with code {code}"
 
 
 def _shm_dir() -> str | None:
