@@ -376,6 +376,7 @@ def replay(
     rng: np.random.Generator,
     *,
     initial_pose: Sequence[float] | None = None,
+    global_start: bool = False,
     odom_source: str = "laser",
     odometry_noise: OdometryNoise | None = None,
     kidnap: Kidnap | None = None,
@@ -385,8 +386,9 @@ def replay(
     """Localize through ``log``: the pose estimate at every laser scan.
 
     ``initial_pose`` defaults to the first scan's odometry pose (for corrected logs that is
-    the map pose); ``None`` with :meth:`Amcl.global_localization` afterwards is the
-    caller's choice. ``odometry_noise(poses, rng)`` replaces the odometry sequence first.
+    the map pose); ``global_start`` spreads the particles over the whole map instead.
+    ``odometry_noise(poses, rng)`` replaces the odometry sequence first. The CPU time
+    counts the filter calls (update and pose output), not log parsing.
     """
     msgs = log.scans
     if not msgs:
@@ -395,8 +397,9 @@ def replay(
     if odometry_noise is not None:
         odom = odometry_noise(odom, rng)
     amcl = Amcl(grid, params, rng)
-    start = odom[0] if initial_pose is None else np.asarray(initial_pose, dtype=np.float64)
-    amcl.reset(start)
+    if not global_start:
+        start = odom[0] if initial_pose is None else np.asarray(initial_pose, dtype=np.float64)
+        amcl.reset(start)
     latest: dict[str, RangeScan] = {}
     latest_t: dict[str, float] = {}
     poses = np.empty((len(msgs), 3))
