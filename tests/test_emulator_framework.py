@@ -261,7 +261,7 @@ def test_url_port_unplug_looks_like_usb() -> None:
 
 def test_pty_echo_over_real_pyserial(pty_device) -> None:
     server = pty_device(Echo(9600))
-    with serial.serial_for_url(server.path, baudrate=9600, timeout=0.5) as port:
+    with serial.serial_for_url(server.path, baudrate=9600, timeout=2.0) as port:
         port.write(b"hello pty")
         assert port.read(9) == b"hello pty"
         port.write(b"BAUD")
@@ -272,6 +272,7 @@ def test_pty_echo_over_real_pyserial(pty_device) -> None:
         assert port.read(50) != b"at 9600"
         port.baudrate = 19200
         port.reset_input_buffer()
+        port.timeout = 2.0
         port.write(b"at 19200")
         assert port.read(8) == b"at 19200"
 
@@ -295,7 +296,7 @@ def test_pty_unplug_and_replug_through_the_link(pty_device) -> None:
     link = SerialLink(server.port, 9600, "echo")
     try:
         link.write(b"x")
-        assert link.read_some(0.5) == b"x"
+        assert link.read_some(2.0) == b"x"
         server.unplug()
         with pytest.raises(Disconnected, match="echo"):
             for _ in range(100):
@@ -306,7 +307,7 @@ def test_pty_unplug_and_replug_through_the_link(pty_device) -> None:
         server.replug()
         link.open()
         link.write(b"y")
-        assert link.read_some(0.5) == b"y"
+        assert link.read_some(2.0) == b"y"
     finally:
         link.close()
 

@@ -58,8 +58,8 @@ class DeviceEmulator:
 
     def __init__(self, baudrate: int) -> None:
         self._baudrate = int(baudrate)
-        self._tx = bytearray()
-        self._tx_start = 0.0  # wire time at which the head of _tx starts (or started) going out
+        # queued output: [earliest start time, bytes not yet on the wire] per _send call
+        self._segments: deque[tuple[float, bytearray]] = deque()
         self._wire_free = float("-inf")  # wire time at which the last emitted byte ended
         self._queued = 0  # total bytes ever queued
         self._sent = 0  # total bytes ever emitted
@@ -78,7 +78,7 @@ class DeviceEmulator:
 
     def power_cycle(self, now: float) -> None:
         """Power off and on: drop pending output; subclasses reset their state."""
-        self._tx.clear()
+        self._segments.clear()
         self._sent = self._queued
         self._marks.clear()
         self._wire_free = now
@@ -89,28 +89,26 @@ class DeviceEmulator:
         if self._wire_free == float("-inf"):
             self._wire_free = now  # first call: the wire starts idle now
         self._wire_free = max(self._wire_free, now - MAX_CATCH_UP_S)
-        self._tx_start = max(self._tx_start, now - MAX_CATCH_UP_S)
         while True:
             self._fire_marks(self._wire_free)
-            if not self._tx:
+            if not self._segments:
                 self._produce(now)
-                if not self._tx:
+                if not self._segments:
                     break
+            not_before, data = self._segments[0]
+            start = max(not_before, self._wire_free)
             rate = self._baudrate / BITS_PER_BYTE
-            ready = int((now - self._tx_start) * rate + 1e-9)
+            ready = int((now - start) * rate + 1e-9)
             if ready <= 0:
                 break
-            n = min(ready, len(self._tx), self._next_mark_distance())
-            out += self._tx[:n]
-            del self._tx[:n]
+            n = min(ready, len(data), self._next_mark_distance())
+            out += data[:n]
+            del data[:n]
             self._sent += n
-            self._tx_start += n / rate
-            self._wire_free = self._tx_start
-            self._fire_marks(self._tx_start)
-            if self._tx:
-                continue
-            if self._wire_free >= now:
-                break
+            self._wire_free = start + n / rate
+            if not data:
+                self._segments.popleft()
+        self._fire_marks(self._wire_free)
         return bytes(out)
 
     # -- for subclasses ----------------------------------------------------------------------
@@ -128,11 +126,13 @@ class DeviceEmulator:
         return self._wire_free
 
     def _send(self, data: bytes, now: float, then: Callable[[float], None] | None = None) -> None:
-        """Queue ``data`` for the wire at ``now``; call ``then(t)`` once its last byte is out."""
-        if not self._tx:
-            self._tx_start = max(now, self._wire_free)
-        self._tx += data
-        self._queued += len(data)
+        """Queue ``data`` to go out at ``now`` or as soon after as the wire is free (after
+        everything queued before it); call ``then(t)`` once its last byte is out."""
+        if self._wire_free == float("-inf"):
+            self._wire_free = now  # first event: the wire has been idle until now
+        if data:
+            self._segments.append((now, bytearray(data)))
+            self._queued += len(data)
         if then is not None:
             self._marks.append((self._queued, then))
 
@@ -142,7 +142,7 @@ class DeviceEmulator:
     @property
     def tx_pending(self) -> int:
         """Bytes queued but not yet on the wire."""
-        return len(self._tx)
+        return self._queued - self._sent
 
     def _next_mark_distance(self) -> int:
         return self._marks[0][0] - self._sent if self._marks else 1 << 62
