@@ -305,9 +305,15 @@ def _twist(
 
 
 def _motion_homography(
-    K: np.ndarray, K_inv: np.ndarray, v: np.ndarray, w: np.ndarray, s: float, normal, dist
-):
-    """Image at mid-exposure → image ``s`` seconds later, induced by the dominant plane."""
+    K: np.ndarray,
+    K_inv: np.ndarray,
+    v: np.ndarray,
+    w: np.ndarray,
+    s: float,
+    normal: np.ndarray,
+    dist: float,
+) -> np.ndarray:
+    """Image at mid-exposure → image ``s`` seconds later, induced by the plane n·X = dist."""
     rot, _ = cv2.Rodrigues(w * s)  # camera at s, expressed in the camera at 0
     # p_s = R^T (p_0 - v s): points seen from the moved camera
     r_s0 = rot.T
@@ -553,13 +559,16 @@ class CameraRenderer:
     # ---------------------------------------------------------------- rgb
 
     def _paint_ceiling(self, t_map_cam: np.ndarray, t_cam_map: np.ndarray) -> float:
-        """Ceiling reflectance into the radiance buffer; returns the distance along the axis."""
+        """Ceiling reflectance into the radiance buffer.
+
+        Returns the height above the camera of the patch seen at the principal point
+        (inf if none): the dominant plane for motion blur and focus.
+        """
         w, h = self.model.width, self.model.height
         rad = self._radiance
         rad.fill(UNMODELLED_REFLECTANCE)
         cam_z = t_map_cam[2, 3]
-        axis_z = float(t_map_cam[2, 2])  # map z of the optical axis
-        centre_dist = math.inf
+        centre_dz = math.inf
         for g, group in enumerate(self._groups):
             if group.height_m <= cam_z + NEAR_M:
                 continue
@@ -578,9 +587,9 @@ class CameraRenderer:
             else:
                 cv2.copyTo(self._work, self._mask, rad)
             u0, v0 = self._K[0, 2], self._K[1, 2]
-            if self._mask[int(v0), int(u0)] and axis_z > 1e-6:
-                centre_dist = (group.height_m - cam_z) / axis_z
-        return centre_dist
+            if self._mask[int(v0), int(u0)]:
+                centre_dz = group.height_m - cam_z
+        return centre_dz
 
     def _warp_texture(self, group_index: int, kind: str, hom: np.ndarray) -> None:
         """Ceiling texture of one plane into the work buffer (atlas metres → pixels folded).
@@ -685,44 +694,52 @@ class CameraRenderer:
         gain = min(max(wanted_s / exposure_s, 1.0), e.max_gain)
         return exposure_s, gain, exposure_s / e.normal_exposure_s * gain
 
-    def _motion_blur(self, v: np.ndarray, w: np.ndarray, exposure_s: float, dist: float) -> None:
-        """Box blur along the exposure by repeated doubling of plane-induced warps."""
-        if not math.isfinite(dist) or (not v.any() and not w.any()):
+    def _motion_blur(
+        self, v: np.ndarray, w: np.ndarray, exposure_s: float, up_cam: np.ndarray, dz: float
+    ) -> None:
+        """Box blur along the exposure by repeated doubling of plane-induced warps.
+
+        The dominant plane is horizontal, ``dz`` above the camera: normal ``up_cam`` (map
+        up in camera coordinates), so its homographies are exact for it.
+        """
+        if not math.isfinite(dz) or (not v.any() and not w.any()):
             return
         width, height = self.model.width, self.model.height
-        normal = np.array([0.0, 0.0, 1.0])  # the dominant plane, approximately fronto-parallel
+        normal = np.asarray(up_cam, dtype=np.float64)
         corners = np.array([[0, 0, 1], [width, 0, 1], [0, height, 1], [width, height, 1.0]])
-        hom = _motion_homography(self._K, self._K_inv, v, w, exposure_s, normal, dist)
+        hom = _motion_homography(self._K, self._K_inv, v, w, exposure_s, normal, dz)
         moved = corners @ hom.T
         extent = float(np.abs(moved[:, :2] / moved[:, 2:3] - corners[:, :2]).max())
-        levels = min(4, math.ceil(math.log2(max(extent, 1.0))) + (extent > 1.0))
-        if extent < 0.5 or levels == 0:
+        if extent < 0.5:
             return
+        levels = min(4, math.ceil(math.log2(extent + 1.0)))  # 2^levels taps >= smear + 1
         taps = 1 << levels
         step = exposure_s / taps
         rad, tmp = self._radiance, self._work2
         for level in range(levels):
-            hj = _motion_homography(self._K, self._K_inv, v, w, step * (1 << level), normal, dist)
+            hj = _motion_homography(self._K, self._K_inv, v, w, step * (1 << level), normal, dz)
             cv2.warpPerspective(rad, hj, (width, height), dst=tmp, borderMode=cv2.BORDER_REPLICATE)
             rad += tmp
             rad *= 0.5
         # taps sit at 0 .. (taps-1) * step: shift back so the exposure is centred
         centre = -(taps - 1) / 2.0 * step
-        hc = _motion_homography(self._K, self._K_inv, v, w, centre, normal, dist)
+        hc = _motion_homography(self._K, self._K_inv, v, w, centre, normal, dz)
         cv2.warpPerspective(rad, hc, (width, height), dst=tmp, borderMode=cv2.BORDER_REPLICATE)
         rad[...] = tmp
 
     def _render_rgb(self, t_map_cam, t_cam_map, v_cam, w_cam, exposure_dt):
         e = self.model.effects
         rad = self._radiance
-        dist = self._paint_ceiling(t_map_cam, t_cam_map)
+        dz = self._paint_ceiling(t_map_cam, t_cam_map)
+        axis_z = float(t_map_cam[2, 2])  # map z of the optical axis
+        dist = dz / axis_z if axis_z > 1e-6 else math.inf  # along the axis, for focus
         self._paint_codes(t_cam_map)
         if self.scene.ambient != 1.0:
             rad *= np.float32(self.scene.ambient)
         lights, projected = self._paint_lights(t_cam_map)
         glare = self._glare(projected) if projected else None
         exposure_s, gain, scale = self._expose(glare, exposure_dt)
-        self._motion_blur(v_cam, w_cam, exposure_s, dist)
+        self._motion_blur(v_cam, w_cam, exposure_s, t_map_cam[2, :3], dz)
         sigma = fx.psf_sigma(e, dist)
         cv2.GaussianBlur(rad, (0, 0), sigma, dst=rad)
         if glare is not None:
