@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: sim test lint bootstrap clean
+.PHONY: sim test lint fuzz bootstrap clean
 
 bootstrap:
 	@scripts/bootstrap.sh
@@ -18,6 +18,11 @@ test: bootstrap lint
 lint: bootstrap
 	$(VENV)/bin/ruff check edgeloc tests
 	$(VENV)/bin/ruff format --check edgeloc tests
+
+# Coverage-guided fuzzing of every wire codec and parser (atheris), time-boxed:
+# make fuzz ARGS="--seconds 60"
+fuzz: bootstrap
+	scripts/fuzz.sh $(ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis build *.egg-info
