@@ -121,6 +121,23 @@ def test_emulator_ack_nak_and_refusals() -> None:
         t += 1.0
 
 
+def test_emulator_config_write_needs_setup_mode_and_takes_its_time() -> None:
+    dev = SickLms200Emulator(power_on_baud=500000, config_write_delay=0.5)
+    dev.transmit(0.0)
+    (power_on,) = frames(dev.transmit(0.01))
+    assert power_on.code == codec.POWER_ON
+    dev.receive(codec.encode_setup_mode(), 0.02)
+    (_ack, entered) = frames(dev.transmit(0.1))
+    assert entered.ok and dev.mode == codec.MODE_SETUP
+    block = bytearray(dev.config)
+    block[codec.CONFIG_MODE_OFFSET], block[codec.CONFIG_UNIT_OFFSET] = 0x06, 1
+    dev.receive(codec.encode_write_config(bytes(block)), 1.0)
+    assert dev.transmit(1.4) == bytes([codec.ACK])  # the EEPROM write is still going on
+    (written,) = frames(dev.transmit(1.6))
+    assert written.code == codec.CONFIG_WRITTEN and written.ok and written.data[1:] == block
+    assert dev.units_mm and dev.measuring_mode == 0x06
+
+
 def test_emulator_answers_only_at_its_baud_and_switches_after_the_reply() -> None:
     line = EmulatedLine(SickLms200Emulator())
     line.host_sends(codec.encode_status_request(), 38400, 0.0)
