@@ -123,7 +123,8 @@ class KinectSettings:
     gravity_expected: tuple[float, float, float] = key(
         (0.0, 0.0, 1.0),
         "accelerometer reading direction when the camera faces straight up (optical axis to "
-        "the ceiling); a level Kinect reads +y. Sign unconfirmed on a real unit",
+        "the ceiling). Axis signs are unconfirmed on a real unit: read the probe's "
+        "accelerometer with the robot level and set this from it",
     )
     gravity_check_sign: bool = key(
         False, "also require the sign of gravity_expected (off: either direction along it)"
