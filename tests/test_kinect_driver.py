@@ -475,7 +475,7 @@ def test_probe_summarises_a_run(device):
     assert result["error"] is None
     assert result["frames"] == 3
     assert result["valid_fraction"] == pytest.approx(1 - 10 / (480 * 640))
-    assert result["orientation"] == {"angle_deg": 0.0, "ok": True}
+    assert result["orientation"] == {"angle_deg": 0.0, "ok": True, "accel": [0.0, 0.0, 9.807]}
     bad = probe(0.1, settings(binding="no_such_freenect"), CAMERA)
     assert "cannot be imported" in bad["error"] and bad["frames"] == 0
 

@@ -1154,7 +1154,8 @@ def probe(
     """Run the Kinect for ``seconds`` and summarise it (for ``edgeloc smoke``).
 
     Returns ``rate_hz`` (paired frames per second), ``valid_fraction`` (mean share of pixels
-    with depth), ``frames``, ``restarts``, ``orientation`` (angle/ok or None), ``messages``
+    with depth), ``frames``, ``restarts``, ``orientation`` (angle to the expected gravity,
+    ok, the accelerometer reading in m/s²; None without a reading), ``messages``
     (every error seen) and ``error`` (None, or why it could not run at all).
     """
     result: dict[str, Any] = {
@@ -1188,7 +1189,11 @@ def probe(
         result["restarts"] = kinect.stats.restarts
         check = kinect.orientation()
         if check is not None:
-            result["orientation"] = {"angle_deg": round(check.angle_deg, 2), "ok": check.ok}
+            result["orientation"] = {
+                "angle_deg": round(check.angle_deg, 2),
+                "ok": check.ok,
+                "accel": [round(a, 3) for a in check.accel],
+            }
     result["frames"] = len(received)
     if len(received) > 1 and received[-1] > received[0]:
         result["rate_hz"] = (len(received) - 1) / (received[-1] - received[0])
