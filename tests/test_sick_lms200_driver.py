@@ -39,9 +39,9 @@ def expected_ranges(scan: Scan) -> np.ndarray:
     return np.rint(r / step) * step
 
 
-def assert_whole_and_right(scans: list[Scan]) -> None:
+def assert_whole_and_right(scans: list[Scan], count: int = 361) -> None:
     for scan in scans:
-        assert scan.count == 361 and scan.ranges.shape == (361,)
+        assert scan.count == count and scan.ranges.shape == (count,)
         np.testing.assert_allclose(scan.ranges, expected_ranges(scan), atol=2e-4)
 
 
@@ -240,6 +240,27 @@ def test_baud_detection_from_each_start_baud(start_baud: int, streaming: bool) -
         assert sick.counters.detected_baud == start_baud
         assert urlhandler.device(url).emulator.baudrate == 500000
         assert_whole_and_right([sick.read(1.0)])
+
+
+@pytest.mark.parametrize(
+    ("angle", "res", "units"), [(100, 1.0, "cm"), (100, 0.25, "mm"), (180, 1.0, "cm")]
+)
+def test_variants_and_units(angle: int, res: float, units: str) -> None:
+    url = f"lms200://variant{angle}x{res}{units}?baud=500000"
+    with Lms200(url, baud=500000, angle=angle, resolution=res, units=units, **FAST) as sick:
+        scans = [sick.read(1.0) for _ in range(2)]
+        assert_whole_and_right(scans, count=codec.value_count(angle, res))
+        assert scans[0].units_mm == (units == "mm")
+        assert sick.counters.config_writes == (units == "mm")  # the factory unit is cm
+        half = np.radians(angle / 2)
+        np.testing.assert_allclose(scans[0].angles[[0, -1]], [-half, half], atol=1e-6)
+
+
+def test_impossible_variants_are_refused_before_opening() -> None:
+    with pytest.raises(Invalid, match="resolution"):
+        Lms200("lms200://never", angle=180, resolution=0.25)
+    with pytest.raises(ValueError, match="variant"):
+        Lms200("lms200://never", angle=100, resolution=0.3)
 
 
 def test_garbled_and_dropped_bytes_cost_scans_not_correctness() -> None:

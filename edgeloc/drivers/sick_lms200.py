@@ -211,6 +211,8 @@ class Lms200:
             raise ValueError(f"baud {baud}: the LMS200 talks at {codec.BAUD_RATES}")
         if units not in MODE_FOR_UNITS:
             raise ValueError(f"units {units!r}: mm or cm")
+        if (angle, resolution) not in codec.VARIANTS:
+            raise ValueError(f"no LMS200 variant {angle}°/{resolution}°: {codec.VARIANTS}")
         self.port = port
         self.baud = baud
         self.angle = angle
