@@ -149,6 +149,26 @@ class CameraModel:
         return bool(self.registered or np.issubdtype(d.dtype, np.floating))
 
 
+def quantisation_step(model: DisparityModel, metres: float) -> float:
+    """Metres per raw count at range ``metres`` (a table look-up; ``step_at`` exactly)."""
+    table = _valid_metres(model)
+    i = int(np.searchsorted(table, metres))
+    i = min(max(i, 1), len(table) - 1)
+    return float(table[i] - table[i - 1])
+
+
+@lru_cache(maxsize=8)
+def _valid_metres(model: DisparityModel) -> NDArray[np.float64]:
+    """The increasing run of valid entries of the raw → metres table."""
+    table = _metres_table(model).astype(np.float64)
+    ok = np.isfinite(table)
+    first = int(np.argmax(ok))
+    last = first + int(np.argmin(ok[first:])) if not ok[first:].all() else len(table)
+    out = table[first:last]
+    out.setflags(write=False)
+    return out
+
+
 @lru_cache(maxsize=8)
 def _metres_table(model: DisparityModel) -> NDArray[np.float32]:
     """Every raw value's metres (2048 entries): a look-up is cheaper than ``tan`` per pixel."""
@@ -346,8 +366,8 @@ def fit_plane(
     points: ArrayLike,
     *,
     inlier_m: float = 0.01,
-    hypotheses: int = 48,
-    iterations: int = 4,
+    hypotheses: int = 16,
+    iterations: int = 2,
     seed: int = 0,
     min_points: int = 20,
 ) -> Plane | None:
@@ -363,7 +383,14 @@ def fit_plane(
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(p), size=(hypotheses, 3))
     a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
-    n = np.cross(b - a, c - a)
+    u, v = b - a, c - a
+    n = np.column_stack(
+        [
+            u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+            u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+            u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+        ]
+    )
     norm = np.linalg.norm(n, axis=1)
     good = norm > 1e-12
     if not np.any(good):
@@ -380,7 +407,8 @@ def fit_plane(
     for _ in range(iterations):
         normal, offset = _weighted_plane(p, weights)
         r = p @ normal - offset
-        scale = max(inlier_m, 1.4826 * float(np.median(np.abs(r[weights > 0]))))
+        res = np.abs(r[weights > 0])
+        scale = max(inlier_m, 1.4826 * float(np.partition(res, len(res) // 2)[len(res) // 2]))
         u = r / (4.685 * scale)
         weights = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
         if weights.sum() < min_points:
@@ -394,8 +422,8 @@ def fit_plane(
 
 
 def _weighted_plane(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
-    centre = (w[:, None] * p).sum(axis=0) / w.sum()
-    q = (p - centre) * np.sqrt(w)[:, None]
-    _, _, vt = np.linalg.svd(q.T @ q)
-    normal = vt[-1]
+    centre = (w @ p) / w.sum()
+    q = p - centre
+    _, vecs = np.linalg.eigh((q * w[:, None]).T @ q)
+    normal = vecs[:, 0]  # direction of least weighted scatter
     return normal, float(normal @ centre)

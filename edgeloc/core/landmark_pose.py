@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from edgeloc.core.depth import Pinhole, Plane
 from edgeloc.core.geometry import se3
+from edgeloc.core.qr import diagonal_intersection
 
 
 class Reject(StrEnum):
@@ -104,22 +105,22 @@ def paper_pose(points: NDArray[np.float64]) -> NDArray[np.float64]:
     tl, tr, br, bl = np.asarray(points, dtype=np.float64)
     q1, q2 = _closest_points(tl, br - tl, tr, bl - tr)
     mid = 0.5 * (q1 + q2)
-    n = np.cross(tr - tl, bl - tl)
+    n = _cross(tr - tl, bl - tl)
     n /= np.linalg.norm(n)
     x = 0.5 * (tr + br) - mid
     x -= (x @ n) * n
     x /= np.linalg.norm(x)
-    return se3(np.column_stack([x, np.cross(n, x), n]), mid)
+    return se3(np.column_stack([x, _cross(n, x), n]), mid)
 
 
 # --------------------------------------------------------------------------- ours
 
 
-def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
-    l1 = np.cross(np.append(c[0], 1.0), np.append(c[2], 1.0))
-    l2 = np.cross(np.append(c[1], 1.0), np.append(c[3], 1.0))
-    p = np.cross(l1, l2)
-    return p[:2] / p[2] if abs(p[2]) > 1e-12 else c.mean(axis=0)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is slow for single vectors)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 _UNIT_SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
@@ -134,9 +135,9 @@ def square_in_plane(
     area means the corners run the wrong way round (the code's back faces the camera).
     """
     n = normal / np.linalg.norm(normal)
-    e1 = np.cross(n, [0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 = _cross(n, np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0]))
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e2 = _cross(n, e1)
     q = np.column_stack([(points - centre) @ e1, (points - centre) @ e2])
     m = _UNIT_SQUARE
     theta = math.atan2(
@@ -160,7 +161,7 @@ def plane_pose(
     """Corner rays on the depth plane → ``(T_camera_landmark, corners_3d, side, rms, area)``."""
     corners_px = np.asarray(corners_px, dtype=np.float64)
     pts = plane.intersect(rgb.rays(corners_px))
-    centre = plane.intersect(rgb.rays(_diagonal_intersection(corners_px)[None]))[0]
+    centre = plane.intersect(rgb.rays(diagonal_intersection(corners_px)[None]))[0]
     rot, side, rms, area = square_in_plane(pts, centre, plane.normal)
     return se3(rot, centre), pts, side, rms, area
 

@@ -50,7 +50,7 @@ class Detection:
     @property
     def centre(self) -> NDArray[np.float64]:
         """Image of the symbol centre: intersection of the diagonals (projective)."""
-        return _diagonal_intersection(self.corners)
+        return diagonal_intersection(self.corners)
 
     @property
     def side_px(self) -> float:
@@ -59,13 +59,22 @@ class Detection:
         return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
 
 
-def _diagonal_intersection(c: NDArray[np.float64]) -> NDArray[np.float64]:
-    l1 = np.cross(np.append(c[0], 1.0), np.append(c[2], 1.0))
-    l2 = np.cross(np.append(c[1], 1.0), np.append(c[3], 1.0))
-    p = np.cross(l1, l2)
-    if abs(p[2]) < 1e-12:
+def diagonal_intersection(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Where the diagonals TL-BR and TR-BL of a quadrilateral cross (plain floats: hot)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c.tolist()
+    # lines through (p0, p2) and (p1, p3) in homogeneous form, then their intersection
+    a1, b1, c1 = y0 - y2, x2 - x0, x0 * y2 - x2 * y0
+    a2, b2, c2 = y1 - y3, x3 - x1, x1 * y3 - x3 * y1
+    w = a1 * b2 - a2 * b1
+    if abs(w) < 1e-12:
         return c.mean(axis=0)
-    return p[:2] / p[2]
+    return np.array([(b1 * c2 - b2 * c1) / w, (a2 * c1 - a1 * c2) / w])
+
+
+def median_of(x: NDArray[np.float64]) -> float:
+    """Upper median without np.median's overhead (robust scales only)."""
+    k = len(x) // 2
+    return float(np.partition(x, k)[k])
 
 
 # --------------------------------------------------------------------------- decoders
@@ -230,58 +239,75 @@ def refine_corners(
     import cv2
 
     pts0, normals, axis, value, polarity = edge_model(modules)
-    h = homography_from_corners(corners, modules)
-    side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    (ax, ay), (bx, by), (cx, cy), (dx, dy) = corners.tolist()
+    side = 0.25 * (
+        math.hypot(bx - ax, by - ay)
+        + math.hypot(cx - bx, cy - by)
+        + math.hypot(dx - cx, dy - cy)
+        + math.hypot(ax - dx, ay - dy)
+    )
     module_px = side / modules
-    k = int(np.clip(math.ceil(2 * _PROFILE_HALF * module_px / 0.3), 15, 41))
-    s = np.linspace(-_PROFILE_HALF, _PROFILE_HALF, k)
-    mid = 0.5 * (s[1:] + s[:-1])
+    k = min(max(math.ceil(2 * _PROFILE_HALF * module_px / 0.3), 15), 41)
+    samples, mid = _profile_samples(modules, k)
     # Work on a float crop around the code (converting the whole frame costs more).
     hgt, wid = grey.shape
     pad = 2.0 * module_px + 2.0
-    x0 = max(math.floor(corners[:, 0].min() - pad), 0)
-    y0 = max(math.floor(corners[:, 1].min() - pad), 0)
-    x1 = min(math.ceil(corners[:, 0].max() + pad) + 1, wid)
-    y1 = min(math.ceil(corners[:, 1].max() + pad) + 1, hgt)
+    x0 = max(math.floor(min(ax, bx, cx, dx) - pad), 0)
+    y0 = max(math.floor(min(ay, by, cy, dy) - pad), 0)
+    x1 = min(math.ceil(max(ax, bx, cx, dx) + pad) + 1, wid)
+    y1 = min(math.ceil(max(ay, by, cy, dy) + pad) + 1, hgt)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return Refinement(corners, math.nan, 0.0, False)
     img = grey[y0:y1, x0:x1].astype(np.float32)
+    h = homography_from_corners(corners, modules)
+    shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
     quality, sigma, ok = 0.0, math.nan, False
     for _ in range(passes):
-        samples = pts0[:, None, :] + s[None, :, None] * normals[:, None, :]
-        uv = _apply_h(h, samples.reshape(-1, 2)).reshape(len(pts0), k, 2)
+        maps = cv2.perspectiveTransform(samples, shift @ h).astype(np.float32)
+        maps = maps.reshape(len(pts0), k, 2)
         prof = cv2.remap(
-            img,
-            np.ascontiguousarray(uv[..., 0] - x0, dtype=np.float32),
-            np.ascontiguousarray(uv[..., 1] - y0, dtype=np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        ).astype(np.float64)
-        grad = np.diff(prof, axis=1) * polarity[:, None]
-        contrast = float(np.median(prof.max(axis=1) - prof.min(axis=1)))
+            img, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        contrast = median_of(prof.max(axis=1) - prof.min(axis=1))
         if contrast < 8.0:
             return Refinement(corners, math.nan, 0.0, False)
-        grad = np.clip(grad, 0.0, None)
+        grad = np.diff(prof, axis=1)
+        grad *= polarity[:, None]
+        np.maximum(grad, 0.0, out=grad)
         mass = grad.sum(axis=1)
-        offset = (grad * mid).sum(axis=1) / np.maximum(mass, 1e-9)
+        offset = (grad @ mid) / np.maximum(mass, 1e-9)
         good = (mass > 0.4 * contrast) & (np.abs(offset) < _PROFILE_HALF - 0.15)
-        if good.sum() < 40:
+        n_good = int(np.count_nonzero(good))
+        if n_good < 40:
             return Refinement(corners, math.nan, 0.0, False)
         found_mod = pts0[good] + offset[good, None] * normals[good]
-        found_px = _apply_h(h, found_mod)
+        found_px = cv2.perspectiveTransform(found_mod.reshape(1, -1, 2), h).reshape(-1, 2)
         fitted = _fit_inverse_homography(found_px, axis[good], value[good])
         if fitted is None:
             return Refinement(corners, math.nan, 0.0, False)
-        g, resid_mod = fitted
+        g, rms_mod = fitted
         h = np.linalg.inv(g)
         h /= h[2, 2]
-        quality = float(min(1.0, contrast / 128.0) * good.mean())
-        sigma = float(np.sqrt(np.mean(resid_mod**2)) * module_px)
+        quality = min(1.0, contrast / 128.0) * n_good / len(pts0)
+        sigma = rms_mod * module_px
         ok = True
-    new = _apply_h(h, symbol_corners(modules))
-    if np.max(np.linalg.norm(new - corners, axis=1)) > 1.5 * module_px + 1.0:
+    new = cv2.perspectiveTransform(symbol_corners(modules).reshape(1, 4, 2), h).reshape(4, 2)
+    if float(np.abs(new - corners).max()) > 1.5 * module_px + 1.0:
         return Refinement(corners, math.nan, quality, False)
     return Refinement(new, sigma, quality, ok)
+
+
+@lru_cache(maxsize=32)
+def _profile_samples(modules: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample positions (1, N*k, 2) across every edge point in module coordinates, and the
+    k-1 midpoints between samples (offsets along the normal, modules)."""
+    pts0, normals, *_ = edge_model(modules)
+    s = np.linspace(-_PROFILE_HALF, _PROFILE_HALF, k)
+    out = (pts0[:, None, :] + s[None, :, None] * normals[:, None, :]).reshape(1, -1, 2)
+    mid = (0.5 * (s[1:] + s[:-1])).astype(np.float32)
+    out.setflags(write=False)
+    mid.setflags(write=False)
+    return out, mid
 
 
 def _format_words(dark: NDArray[np.bool_]) -> tuple[int, int]:
@@ -313,25 +339,37 @@ def is_mirrored(grey: NDArray[np.uint8], corners: NDArray[np.float64], modules: 
     """
     import cv2
 
-    h = homography_from_corners(corners, modules)
-    c = np.arange(modules) + 0.5
-    gx, gy = np.meshgrid(c, c)
-    uv = _apply_h(h, np.column_stack([gx.ravel(), gy.ravel()]))
+    n = modules
+    cells = _format_cells(n)  # (M, 2) x, y of every cell either reading needs
+    h = homography_from_corners(corners, n)
+    uv = cv2.perspectiveTransform((cells + 0.5).reshape(1, -1, 2), h).reshape(-1, 2)
+    maps = uv.astype(np.float32).reshape(1, -1, 2)
     vals = cv2.remap(
-        grey,
-        uv[:, 0].astype(np.float32).reshape(modules, modules),
-        uv[:, 1].astype(np.float32).reshape(modules, modules),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).astype(np.float32)
+        grey, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).ravel()
+    grid = np.full((n, n), np.nan, dtype=np.float32)
+    grid[cells[:, 1], cells[:, 0]] = vals
     # finder cores are dark, the rings around them light: threshold half-way
-    dark_ref = float(np.mean([vals[3, 3], vals[3, modules - 4], vals[modules - 4, 3]]))
-    light_ref = float(np.mean([vals[1, 1], vals[1, modules - 2], vals[modules - 2, 1]]))
-    dark = vals < 0.5 * (dark_ref + light_ref)
+    dark_ref = float(np.mean([grid[3, 3], grid[3, n - 4], grid[n - 4, 3]]))
+    light_ref = float(np.mean([grid[1, 1], grid[1, n - 2], grid[n - 2, 1]]))
+    dark = grid < 0.5 * (dark_ref + light_ref)
     normal = sum(_format_distance(w) for w in _format_words(dark))
     mirror = sum(_format_distance(w) for w in _format_words(dark.T))
     # BCH(15,5) words are >= 7 bits apart: a clear margin, not a coin toss on blur
     return mirror + 3 <= normal
+
+
+@lru_cache(maxsize=4)
+def _format_cells(n: int) -> np.ndarray:
+    """Integer (x, y) of the format-information cells (both readings) and references."""
+    one = [(i, 8) for i in range(6)] + [(7, 8), (8, 8), (8, 7)] + [(8, j) for j in range(6)]
+    two = [(8, j) for j in range(n - 7, n)] + [(i, 8) for i in range(n - 8, n)]
+    refs = [(3, 3), (n - 4, 3), (3, n - 4), (1, 1), (n - 2, 1), (1, n - 2)]
+    cells = {*one, *two, *refs}
+    cells |= {(y, x) for x, y in cells}  # the transposed reading
+    out = np.array(sorted(cells), dtype=np.int64)
+    out.setflags(write=False)
+    return out
 
 
 def _bch_format(data: int) -> int:
@@ -345,47 +383,54 @@ def _bch_format(data: int) -> int:
 _FORMAT_WORDS = tuple(_bch_format(d) for d in range(32))
 
 
+@lru_cache(maxsize=1)
+def _format_distance_table() -> np.ndarray:
+    """Distance of every 15-bit word to the nearest valid format word (built once)."""
+    words = np.arange(1 << 15, dtype=np.uint16)[:, None] ^ np.array(_FORMAT_WORDS, np.uint16)
+    pairs = words.view(np.uint8).reshape(len(words), len(_FORMAT_WORDS), 2)
+    bits = np.unpackbits(pairs, axis=2).sum(axis=2)
+    return bits.min(axis=1).astype(np.uint8)
+
+
 def _format_distance(word: int) -> int:
     """Bits to flip to reach a valid (masked) format word."""
-    return min((word ^ v).bit_count() for v in _FORMAT_WORDS)
+    return int(_format_distance_table()[word])
 
 
 def _fit_inverse_homography(
     px: np.ndarray, axis: np.ndarray, value: np.ndarray
-) -> tuple[np.ndarray, np.ndarray] | None:
+) -> tuple[np.ndarray, float] | None:
     """G (image → modules) with (G p)_axis / (G p)_z = value for each edge point.
 
-    Linear DLT on normalised pixels, then one reweighted pass: geometric scaling (divide
-    each row by its denominator) and Tukey weights on the residuals.
+    Linear DLT on normalised pixels, then one reweighted pass: geometric scaling (rows
+    divided by their denominator) and Tukey weights on the residuals. Returns G and the
+    RMS inlier residual in modules.
     """
     mu = px.mean(axis=0)
-    sc = math.sqrt(2.0) / max(float(np.mean(np.linalg.norm(px - mu, axis=1))), 1e-9)
-    norm = np.array([[sc, 0.0, -sc * mu[0]], [0.0, sc, -sc * mu[1]], [0.0, 0.0, 1.0]])
-    p = np.column_stack([(px - mu) * sc, np.ones(len(px))])
-    rows = np.zeros((len(p), 9))
-    vert = axis == 0
-    rows[vert, 0:3] = p[vert]
-    rows[~vert, 3:6] = p[~vert]
-    rows[:, 6:9] = -value[:, None] * p
-    w = np.ones(len(p))
-    g = None
-    resid = np.zeros(len(p))
+    d = px - mu
+    sc = math.sqrt(2.0) / max(float(np.sqrt((d * d).sum(axis=1)).mean()), 1e-9)
+    p = np.empty((len(px), 3))
+    p[:, :2] = d * sc
+    p[:, 2] = 1.0
+    vert = (axis == 0)[:, None]
+    rows = np.concatenate([p * vert, p * ~vert, -value[:, None] * p], axis=1)
+    w = None
+    g = np.zeros((3, 3))
     for _ in range(2):
-        a = rows * np.sqrt(w)[:, None]
-        _, vecs = np.linalg.eigh(a.T @ a)  # smallest eigenvector = least-squares null vector
-        g = vecs[:, 0].reshape(3, 3)
-        den = p @ g[2]
-        if np.any(np.abs(den) < 1e-12):
+        m = rows.T @ rows if w is None else (rows * w[:, None]).T @ rows
+        g = np.linalg.eigh(m)[1][:, 0].reshape(3, 3)  # least-squares null vector
+        q = p @ g.T
+        if float(np.abs(q[:, 2]).min()) < 1e-12:
             return None
-        num = np.where(vert, p @ g[0], p @ g[1])
-        resid = num / den - value
-        scale = max(1.4826 * float(np.median(np.abs(resid))), 0.02)
+        resid = np.where(vert[:, 0], q[:, 0], q[:, 1]) / q[:, 2] - value
+        scale = max(1.4826 * median_of(np.abs(resid)), 0.02)
         u = resid / (4.685 * scale)
-        w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0) / np.abs(den)
-        if (w > 0).sum() < 20:
-            return None
-    inl = w > 0
-    return g @ norm, resid[inl]
+        w = np.maximum(1.0 - u * u, 0.0) ** 2 / (q[:, 2] * q[:, 2])
+    inl = np.abs(u) < 1.0
+    if int(np.count_nonzero(inl)) < 20:
+        return None
+    norm = np.array([[sc, 0.0, -sc * mu[0]], [0.0, sc, -sc * mu[1]], [0.0, 0.0, 1.0]])
+    return g @ norm, float(np.sqrt(np.mean(resid[inl] ** 2)))
 
 
 # --------------------------------------------------------------------------- detect
@@ -423,19 +468,20 @@ def make_detection(
     corners: NDArray[np.float64],
     modules: int = QR_MODULES,
     refine: bool = True,
+    mirrored: bool | None = None,
 ) -> Detection:
-    """A :class:`Detection` from decoder output, with refined corners when they fit."""
-    if refine:
-        r = refine_corners(grey, corners, modules)
-        best = r.corners if r.ok else corners
+    """A :class:`Detection` from decoder output, with refined corners when they fit.
+
+    ``mirrored`` skips the mirror-image check when it is already known (a tracked code).
+    """
+    r = refine_corners(grey, corners, modules) if refine else None
+    best = r.corners if r is not None and r.ok else corners
+    if mirrored is None:
         mirrored = is_mirrored(grey, best, modules)
-        if r.ok:
-            return Detection(
-                text, r.corners, r.quality, r.sigma_px, True, corners, modules, mirrored
-            )
-        return Detection(text, corners, r.quality, math.nan, False, corners, modules, mirrored)
-    mirrored = is_mirrored(grey, corners, modules)
-    return Detection(text, corners, 0.0, math.nan, False, corners, modules, mirrored)
+    if r is not None and r.ok:
+        return Detection(text, r.corners, r.quality, r.sigma_px, True, corners, modules, mirrored)
+    quality = r.quality if r is not None else 0.0
+    return Detection(text, corners, quality, math.nan, False, corners, modules, mirrored)
 
 
 def detect(
@@ -448,17 +494,18 @@ def detect(
     """
     grey = _as_grey(image)
     found = _decode_any_size(grey, decoder(backend))
-    return _unique([make_detection(grey, t, c, n, refine) for t, c, n in found])
+    return [make_detection(grey, t, c, n, refine) for t, c, n in _unique_raw(found)]
 
 
-def _unique(dets: list[Detection]) -> list[Detection]:
-    """Drop repeats of the same code (same payload, centres within half a side)."""
-    out: list[Detection] = []
-    for d in dets:
+def _unique_raw(found: list[Decoded]) -> list[Decoded]:
+    """Drop repeats of the same code (same payload, centres within half a side), e.g. one
+    decoded both in its tracking crop and in the full frame."""
+    out: list[Decoded] = []
+    for d in found:
+        c = d[1].mean(axis=0)
+        side = float(np.abs(d[1][0] - d[1][2]).max())
         if not any(
-            o.payload == d.payload
-            and np.linalg.norm(o.centre - d.centre) < 0.5 * max(o.side_px, 1.0)
-            for o in out
+            o[0] == d[0] and float(np.abs(o[1].mean(axis=0) - c).max()) < 0.5 * side for o in out
         ):
             out.append(d)
     return out
@@ -471,6 +518,7 @@ def _unique(dets: list[Detection]) -> list[Detection]:
 class _Track:
     payload: str
     corners: NDArray[np.float64]
+    mirrored: bool
     misses: int = 0
 
 
@@ -529,7 +577,10 @@ class Tracker:
             raw.extend(_decode_any_size(grey, self._decode))
             self._frames_since_full = 0
             self.full_frames += 1
-        dets = _unique([make_detection(grey, t, c, n, self.refine) for t, c, n in raw])
+        known = {t.payload: t.mirrored for t in self._tracks}
+        dets = [
+            make_detection(grey, t, c, n, self.refine, known.get(t)) for t, c, n in _unique_raw(raw)
+        ]
         self._update_tracks(dets)
         return dets
 
@@ -552,9 +603,9 @@ class Tracker:
         kept: list[_Track] = []
         seen = set()
         for d in dets:
-            kept.append(_Track(d.payload, d.corners.copy()))
+            kept.append(_Track(d.payload, d.corners.copy(), d.mirrored))
             seen.add(d.payload)
         for t in self._tracks:
             if t.payload not in seen and t.misses + 1 <= self.max_misses:
-                kept.append(_Track(t.payload, t.corners, t.misses + 1))
+                kept.append(_Track(t.payload, t.corners, t.mirrored, t.misses + 1))
         self._tracks = kept

@@ -30,8 +30,6 @@ from edgeloc.core.geometry import (
     circular_mean,
     information_weighted_mean,
     rpy_from_matrix,
-    se2_compose,
-    se2_inverse,
     se3_inverse,
     se3_to_se2,
 )
@@ -84,13 +82,12 @@ class FixLimits:
 
 
 def _perturbed(t: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Left perturbation of a 4x4 pose by (δp, δθ) in its parent frame."""
-    import cv2
-
+    """Left perturbation of a 4x4 pose by (δp, δθ) in its parent frame (first order)."""
+    wx, wy, wz = delta[3:]
+    skew = np.array([[1.0, -wz, wy], [wz, 1.0, -wx], [-wy, wx, 1.0]])
     out = t.copy()
     out[:3, 3] += delta[:3]
-    r, _ = cv2.Rodrigues(delta[3:].reshape(3, 1))
-    out[:3, :3] = r @ t[:3, :3]
+    out[:3, :3] = skew @ t[:3, :3]
     return out
 
 
@@ -116,11 +113,11 @@ def landmark_fix(
     """
     inv_bc = se3_inverse(T_base_camera)
 
+    map_l = se3_to_se2(T_map_landmark)
+
     def compose(t_cl: NDArray[np.float64]) -> NDArray[np.float64]:
         if planar:
-            map_l = se3_to_se2(T_map_landmark)
-            base_l = se3_to_se2(T_base_camera @ t_cl)
-            return se2_compose(map_l, se2_inverse(base_l))
+            return _planar_fix(map_l, se3_to_se2(T_base_camera @ t_cl))
         return se3_to_se2(T_map_landmark @ se3_inverse(t_cl) @ inv_bc)
 
     t_mb = T_map_landmark @ se3_inverse(T_camera_landmark) @ inv_bc
@@ -137,6 +134,15 @@ def landmark_fix(
     cov = jac @ covariance6 @ jac.T + np.diag([1e-8, 1e-8, 1e-8])
     roll, pitch, _ = rpy_from_matrix(t_mb[:3, :3])
     return LandmarkFix(payload, pose, cov, float(t_mb[2, 3]), roll, pitch, t_mb)
+
+
+def _planar_fix(map_l: NDArray[np.float64], base_l: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``map_l ⊕ base_l⁻¹`` for single poses in plain floats (called 7x per landmark)."""
+    yaw = map_l[2] - base_l[2]
+    c, s = math.cos(yaw), math.sin(yaw)
+    x = map_l[0] - (c * base_l[0] - s * base_l[1])
+    y = map_l[1] - (s * base_l[0] + c * base_l[1])
+    return np.array([x, y, math.atan2(math.sin(yaw), math.cos(yaw))])
 
 
 def residual_problem(fix: LandmarkFix, limits: FixLimits) -> str | None:

@@ -28,7 +28,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from edgeloc.core import qr
-from edgeloc.core.depth import Box, CameraModel, depth_points, fit_plane, paper_corner_points
+from edgeloc.core.depth import (
+    Box,
+    CameraModel,
+    depth_points,
+    fit_plane,
+    paper_corner_points,
+    quantisation_step,
+)
 from edgeloc.core.depth import register_to_rgb as _register
 from edgeloc.core.landmark import LandmarkPose, decode_payload
 from edgeloc.core.landmark_pose import (
@@ -278,12 +285,15 @@ class VisionPipeline:
             # The whole sheet is flat: fit over the symbol and most of its quiet zone.
             sheet = _shrink(corners, 1.0 + 6.0 / det.modules)
             box = Box.around(sheet, 0.0, w, h)
-            pts, uv = depth_points(depth, cam, box, registered=registered)
+            # Kinect depth noise is correlated over ~10 px blobs: a few hundred samples
+            # carry all the information, and the fit cost grows with the count.
+            stride = max(1, int(math.sqrt((box.x1 - box.x0) * (box.y1 - box.y0) / 300.0)))
+            pts, uv = depth_points(depth, cam, box, registered=registered, stride=stride)
             inside = _inside_quad(uv, sheet)
             pts = pts[inside]
             if len(pts) >= p.min_depth_points:
-                z = float(np.median(pts[:, 2]))
-                tol = max(p.plane_inlier_m, 2.5 * cam.disparity.step_at(z))
+                z = float(np.partition(pts[:, 2], len(pts) // 2)[len(pts) // 2])
+                tol = max(p.plane_inlier_m, 2.5 * quantisation_step(cam.disparity, z))
                 plane = fit_plane(pts, inlier_m=tol, min_points=p.min_depth_points)
         if plane is None or plane.inliers < p.min_depth_points:
             if not p.pnp_fallback:
@@ -310,7 +320,7 @@ class VisionPipeline:
         check_geometry(t, side, rms, area, self._geometry)
         rng = float(np.linalg.norm(t[:3, 3]))
         n = max(plane.inliers, 1)
-        quant = cam.disparity.step_at(rng) / math.sqrt(12.0)
+        quant = quantisation_step(cam.disparity, rng) / math.sqrt(12.0)
         noise = max(plane.rms, quant)
         range_sigma = math.sqrt(noise**2 / n + (p.range_sigma_rel * rng) ** 2)
         tilt = max(noise * math.sqrt(12.0) / (side * math.sqrt(n)), math.radians(0.3))
@@ -343,7 +353,7 @@ class VisionPipeline:
         _, side, rms, area = square_in_plane(pts, t[:3, 3], t[:3, 2])
         check_geometry(t, side, rms, area, self._geometry)
         rng = float(np.linalg.norm(t[:3, 3]))
-        point_sigma = max(cam.disparity.step_at(rng), 0.005)
+        point_sigma = max(quantisation_step(cam.disparity, rng), 0.005)
         cov = pose_covariance(
             t,
             range_sigma_m=math.hypot(point_sigma / 2.0, p.range_sigma_rel * rng),

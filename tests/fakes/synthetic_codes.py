@@ -358,3 +358,51 @@ def photograph_sheet(
     rgb = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     raw = camera.disparity.to_raw(plane_depth(T_camera_landmark, camera))
     return SyntheticFrame(rgb=rgb, depth_raw=raw, corners=[], codes=[])
+
+
+def sim_sequence(n: int, *, with_code: bool = True, height: float = 2.6, seed: int = 0):
+    """``n`` consecutive frames of the robot driving slowly (0.3 m/s at 30 Hz) under the
+    code (or an empty ceiling), as ``(rgb, depth_raw)`` pairs for the benchmarks."""
+    from edgeloc.core.geometry import se2_to_se3
+    from edgeloc.core.landmark import decode_payload
+    from edgeloc.sim.camera import CameraRenderer, CeilingCode, CeilingPlane, CeilingScene
+
+    payload = payload_at(1.0, 2.0, height, 36.0)
+    codes = [CeilingCode(decode_payload(payload).matrix(), 0.21, payload)] if with_code else []
+    poly = np.array([[-5.0, -5.0], [8.0, -5.0], [8.0, 8.0], [-5.0, 8.0]])
+    r = CameraRenderer(CeilingScene([CeilingPlane(poly, height)], [], codes), seed=seed)
+    t_bc = base_to_camera()
+    frames = []
+    for k in range(n):
+        pose = np.array([0.85 + 0.01 * k, 2.05, 0.3 + 0.002 * k])
+        frames.append(
+            tuple(getattr(r.render(se2_to_se3(pose) @ t_bc), a) for a in ("rgb", "depth_raw"))
+        )
+    return frames
+
+
+def _main() -> None:
+    """Hand-run measurements for the issue note: ``python tests/fakes/synthetic_codes.py``."""
+    import argparse
+    import json
+    import sys
+    import time
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from edgeloc.core import vision_bench
+
+    p = argparse.ArgumentParser(description=_main.__doc__)
+    p.add_argument("--frames", type=int, default=30)
+    p.add_argument("--repeat", type=int, default=5)
+    args = p.parse_args()
+    cv2.setNumThreads(1)
+    with_code = sim_sequence(args.frames, with_code=True)
+    without = sim_sequence(args.frames, with_code=False, seed=1)
+    res = vision_bench.run_all(
+        with_code, without, time.perf_counter, CameraModel(), base_to_camera(), args.repeat
+    )
+    print(json.dumps({k: round(v, 3) for k, v in res.items()}, indent=2))
+
+
+if __name__ == "__main__":
+    _main()
