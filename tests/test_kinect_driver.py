@@ -454,6 +454,36 @@ def test_thread_capture_reports_a_wedged_library_instead_of_restarting(device, m
         kinect.close()
 
 
+def test_a_capture_that_cannot_start_is_unavailable_and_retried(device, monkeypatch):
+    import edgeloc.drivers.kinect as driver
+
+    device(script(n=0))
+    clock = FakeClock()
+    kinect = Kinect(settings(), CAMERA, clock=clock)
+    try:
+        clock.t += 2.1
+        with pytest.raises(DeviceTimeout):
+            kinect.poll()
+        wait_for(kinect._stopping.stopped.is_set)
+        working = driver._ThreadWorker
+
+        def no_threads(*args: object) -> None:
+            raise RuntimeError("can't start new thread")
+
+        monkeypatch.setattr(driver, "_ThreadWorker", no_threads)
+        clock.t += 0.3
+        with pytest.raises(DeviceUnavailable, match="cannot start capture"):
+            kinect.poll()
+        monkeypatch.setattr(driver, "_ThreadWorker", working)
+        clock.t += 0.3
+        assert kinect.poll() == [] and kinect.stats.restarts == 1  # backing off 0.5 s
+        clock.t += 0.25
+        kinect.poll()
+        assert kinect.stats.restarts == 2 and kinect._worker is not None
+    finally:
+        kinect.close()
+
+
 def test_poll_after_close_is_disconnected(device):
     device(script(n=1))
     kinect = Kinect(settings(), CAMERA, clock=FakeClock())

@@ -835,12 +835,19 @@ class _ProcessWorker:
             self._buf = mmap.mmap(f.fileno(), SLOT_BYTES * slots)
         parent_sock, child_sock = socket.socketpair()
         code = "import sys; from edgeloc.drivers.kinect import _child_entry; _child_entry()"
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", code, str(child_sock.fileno())],
-            pass_fds=(child_sock.fileno(),),
-            stdin=subprocess.DEVNULL,
-        )
-        child_sock.close()  # so a dead child reads as EOF here
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", code, str(child_sock.fileno())],
+                pass_fds=(child_sock.fileno(),),
+                stdin=subprocess.DEVNULL,
+            )
+        except OSError:
+            parent_sock.close()
+            self._unlink()
+            self._buf.close()
+            raise
+        finally:
+            child_sock.close()  # so a dead child reads as EOF here
         self._conn = Connection(parent_sock.detach())
         self._conn.send((self._path, slots, job, list(sys.path)))
         self._frames: deque[KinectFrame] = deque(maxlen=queue_frames)
@@ -1006,10 +1013,13 @@ class Kinect:
 
     def _start(self, now: float) -> None:
         s = self.settings
-        if s.capture == "process":
-            self._worker = _ProcessWorker(self._job, s.slots, s.queue_frames)
-        else:
-            self._worker = _ThreadWorker(self._binding, self._job, self._clock, s.queue_frames)
+        try:
+            if s.capture == "process":
+                self._worker = _ProcessWorker(self._job, s.slots, s.queue_frames)
+            else:
+                self._worker = _ThreadWorker(self._binding, self._job, self._clock, s.queue_frames)
+        except (OSError, RuntimeError) as exc:  # no shared memory, no process, no thread
+            raise DeviceUnavailable(self.name, f"cannot start capture: {exc}") from exc
         self._deadline = now + s.start_timeout_s
 
     def _stop_worker(self, timeout: float) -> None:
@@ -1080,7 +1090,11 @@ class Kinect:
                 )
             self.stats.restarts += 1
             log.info("%s: restarting capture (restart %d)", self.name, self.stats.restarts)
-            self._start(now)
+            try:
+                self._start(now)
+            except DeviceError as exc:
+                self._fail(exc, now)
+                raise
             return []
         frames, event = self._worker.collect()
         self.stats.worker_cpu_s = self._cpu_before + self._worker.cpu_s
