@@ -445,3 +445,14 @@ def test_spy_url_wraps_the_real_port(pty_device, capsys) -> None:
         assert_whole_and_right([sick.read(1.0)])
     dump = capsys.readouterr().err  # spy's hexdump, e.g. our stop-stream telegram
     assert re.search(r"TX +0000 +02 00 02 00 20 25 35 08", dump)
+
+
+def test_a_stream_that_stops_is_restarted_and_counted() -> None:
+    url = "lms200://restart?baud=500000&units=mm"
+    with Lms200(url, baud=500000, scan_timeout=0.2, **FAST) as sick:
+        sick.read(1.0)
+        urlhandler.device(url).emulator.mode = codec.MODE_MONITOR  # stream stops, LMS alive
+        scans = poll_for(sick, 3.0, until=lambda s: sick.counters.sessions >= 2 and len(s) >= 3)
+        assert sick.counters.timeouts >= 1 and sick.counters.sessions == 2
+        assert sick.state == Lms200.STREAMING
+        assert_whole_and_right(scans)
