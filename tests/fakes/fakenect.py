@@ -156,7 +156,62 @@ def measure_capture_overhead(
         return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+STUCK_THREAD = r"""
+import json, threading, time
+import freenect
+got = []
+def loop():
+    while True:
+        r = freenect.sync_get_depth()
+        if r is None:
+            return
+        got.append(int(r[1]))
+reader = threading.Thread(target=loop, daemon=True)
+reader.start()
+t0 = time.monotonic()
+ticks = 0
+while time.monotonic() - t0 < 1.0:  # does the interpreter keep running? (GIL released)
+    time.sleep(0.01)
+    ticks += 1
+t = time.monotonic()
+freenect.sync_stop()
+stop_s = time.monotonic() - t
+time.sleep(0.2)
+again = []
+retry = threading.Thread(target=lambda: again.append(freenect.sync_get_depth()), daemon=True)
+retry.start()
+retry.join(2.0)
+print(json.dumps({
+    "frames_before_stall": len(got),
+    "main_thread_ticks_while_blocked": ticks,
+    "sync_stop_s": stop_s,
+    "reader_still_blocked_after_sync_stop": reader.is_alive(),
+    "in_process_restart_blocked": retry.is_alive(),
+}))
+"""
+
+
+def measure_thread_recovery(frames: int = 5) -> dict[str, object]:
+    """What happens to a sync call blocked at the end of a recording (run by hand)."""
+    import json
+    import tempfile
+
+    from edgeloc.drivers.kinect_recording import RawTilt, write_recording
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp)
+        shim = compile_shim(tmp_path)
+        clip = [
+            (np.zeros((480, 640, 3), np.uint8), np.full((480, 640), 600 + i, np.uint16))
+            for i in range(frames)
+        ]
+        recording = write_recording(tmp_path / "rec", clip, tilt=RawTilt(0, 0, 819, 0, 0))
+        proc = run_python(STUCK_THREAD, recording, shim, timeout=20)
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 if __name__ == "__main__":  # cd tests && ../.venv/bin/python -m fakes.fakenect
+    print("thread recovery under fakenect:", measure_thread_recovery())
     for capture in ("process", "thread"):
         for register in (False, True):
             r = measure_capture_overhead(capture, register)
