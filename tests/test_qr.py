@@ -142,3 +142,20 @@ def test_tracker_scans_full_frame_periodically():
     for _ in range(7):
         assert len(tr.update(g)) == 1
     assert tr.full_frames == 3  # frames 1, 4, 7
+
+
+def test_tracker_retries_a_lost_crop_with_the_fallback_image():
+    f, p = one_code(7)
+    g = cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY)
+    calls = []
+
+    def invert(crop):
+        calls.append(crop.shape)
+        return 255 - crop
+
+    tr = qr.Tracker(full_frame_every=100, roi_fallback=invert)
+    assert [d.payload for d in tr.update(g)] == [p]
+    # an inverted code does not decode as it is (try_invert is off), only after the fallback
+    dets = tr.update(255 - g)
+    assert [d.payload for d in dets] == [p]
+    assert len(calls) == 1 and tr.full_frames == 1

@@ -89,8 +89,10 @@ def test_accuracy_targets_normal_light(normal_shots):
 def test_decode_rate_with_a_light_in_view(light_shots):
     assert all(s.light_in_view for s in light_shots)
     ours = evaluate(pipeline(tracker=False), light_shots)
-    assert ours["rate"] >= 0.6 and ours["wrong"] == 0
+    assert ours["rate"] >= 0.75 and ours["wrong"] == 0  # target 60 %
     assert ours["robot_cm"] <= 1.5
+    plain = evaluate(pipeline(tracker=False, light_fallback=False), light_shots)
+    assert plain["rate"] <= ours["rate"]  # the threshold retry only adds codes
 
 
 def test_tracking_gives_the_same_fixes(normal_shots):
@@ -243,6 +245,7 @@ def test_float_registered_depth_is_accepted(normal_shots):
 def test_light_fallback_runs_the_threshold_only_when_nothing_decodes():
     blank = cv2.cvtColor(render([], seed=0).rgb, cv2.COLOR_RGB2BGR)[..., ::-1].copy()
     res = pipeline(tracker=False, light_fallback=True).process(blank, None)
+    assert not pipeline().light_in_view(cv2.cvtColor(blank, cv2.COLOR_RGB2GRAY))
     assert res.detections == () and res.fix is None
 
 

@@ -23,6 +23,7 @@ extrapolated corner is pinned down by the finder edges too.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -529,7 +530,9 @@ class Tracker:
     ``margin`` code sides plus ``slack_px``) is decoded as a crop. The full frame is
     decoded as well when a track was lost, when there are no tracks, or every
     ``full_frame_every`` frames so codes entering the view are picked up. A track is
-    dropped after ``max_misses`` frames without its code.
+    dropped after ``max_misses`` frames without its code. ``roi_fallback`` (e.g. the
+    paper's threshold) is applied to a track's crop and decoded again when the plain
+    crop fails: cheap, since the crop is small, and it rescues codes under glare.
     """
 
     def __init__(
@@ -541,8 +544,10 @@ class Tracker:
         max_misses: int = 2,
         refine: bool = True,
         backend: str = "auto",
+        roi_fallback: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
     ) -> None:
         self.margin = margin
+        self.roi_fallback = roi_fallback
         self.slack_px = slack_px
         self.full_frame_every = max(1, full_frame_every)
         self.max_misses = max_misses
@@ -587,7 +592,7 @@ class Tracker:
     def _decode_roi(
         self, grey: NDArray[np.uint8], corners: NDArray[np.float64], w: int, h: int
     ) -> list[Decoded]:
-        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+        side = float(np.abs(corners[0] - corners[2]).max())  # ~ the side, any rotation
         pad = self.margin * side + self.slack_px
         lo = np.floor(corners.min(axis=0) - pad).astype(int)
         hi = np.ceil(corners.max(axis=0) + pad).astype(int)
@@ -597,7 +602,14 @@ class Tracker:
             return []
         crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
         offset = np.array([x0, y0], dtype=np.float64)
-        return [(t, c + offset, n) for t, c, n in self._decode(crop)]
+        found = self._decode(crop)
+        if not found and self.roi_fallback is not None:
+            found = self._decode(self.roi_fallback(crop))
+        return [(t, c + offset, n) for t, c, n in found]
+
+    def add(self, dets: list[Detection]) -> None:
+        """Start tracking codes found by other means (e.g. a full-frame fallback)."""
+        self._update_tracks(dets)
 
     def _update_tracks(self, dets: list[Detection]) -> None:
         kept: list[_Track] = []

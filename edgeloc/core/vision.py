@@ -9,8 +9,9 @@ the stream restarts.
     sub-pixel corners → robust plane on the depth inside the code, corner rays on it
     (PnP with the printed size when the depth is missing) → plausibility checks →
     per-code robot pose with covariance → outlier rejection → information-weighted
-    mean. Optional: when nothing decodes, one retry on the paper's thresholded image
-    (``light_fallback``).
+    mean. Harsh light (``light_fallback``): a lost track's crop is retried on the
+    paper's thresholded image, and so is the full frame when nothing decoded and a
+    saturated lamp is in view.
 ``mode = "paper"``:
     the paper's pipeline for comparison: adaptive threshold → decode the full frame →
     each corner's 3-D point from the registered cloud (nearest valid pixel within
@@ -90,9 +91,16 @@ class VisionParams:
         maximum=4,
     )
     light_fallback: bool = key(
-        False,
-        "when nothing decodes, retry on the paper's thresholded image (harsh light); see the "
-        "issue note for the measured effect",
+        True,
+        "harsh light: retry a lost track's crop on the paper's thresholded image, and the full "
+        "frame when nothing decodes and a light is in view (measured: 88 % -> 98 % of frames "
+        "with a light in view decoded)",
+    )
+    light_saturated_share: float = key(
+        0.005,
+        "a light is in view when this share of pixels is saturated (grey >= 250)",
+        minimum=0.0,
+        maximum=1.0,
     )
     refine_corners: bool = key(True, "sub-pixel corners from the finder-pattern edges")
     tracker: bool = key(True, "decode near the last positions first, full frame when needed")
@@ -220,9 +228,20 @@ class VisionPipeline:
                 full_frame_every=params.tracker_full_frame_every,
                 refine=params.refine_corners,
                 backend=backend,
+                roi_fallback=self._threshold if params.light_fallback else None,
             )
             if params.tracker and params.mode == "ours"
             else None
+        )
+
+    def _threshold(self, grey: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        return adaptive_threshold(grey, self.params.threshold_window, self.params.threshold_offset)
+
+    def light_in_view(self, grey: NDArray[np.uint8]) -> bool:
+        """A saturated patch (a lamp) in the frame, judged on every 4th pixel."""
+        sample = grey[::4, ::4]
+        return bool(
+            np.count_nonzero(sample >= 250) > self.params.light_saturated_share * sample.size
         )
 
     def reset(self) -> None:
@@ -247,12 +266,13 @@ class VisionPipeline:
             if self._tracker
             else qr.detect(grey, refine=p.refine_corners)
         )
-        if not dets and p.light_fallback:
-            binary = adaptive_threshold(grey, p.threshold_window, p.threshold_offset)
+        if not dets and p.light_fallback and self.light_in_view(grey):
             dets = [
                 qr.make_detection(grey, t, c, n, refine=p.refine_corners)
-                for t, c, n in self._decode(binary)
+                for t, c, n in self._decode(self._threshold(grey))
             ]
+            if self._tracker is not None:
+                self._tracker.add(dets)
         return dets
 
     def _detect_downscaled(self, grey: NDArray[np.uint8]) -> list[qr.Detection]:

@@ -381,6 +381,53 @@ def sim_sequence(n: int, *, with_code: bool = True, height: float = 2.6, seed: i
     return frames
 
 
+def measure_rates(n: int = 60, seed: int = 7) -> dict[str, dict[str, float]]:
+    """Decode rate and CPU per frame of the decoder variants on simulator frames at
+    1.7-2.0 m, normal light and with a light in view (the threshold's roles)."""
+    import time
+
+    import zxingcpp
+
+    from edgeloc.core import qr
+    from edgeloc.core.threshold import adaptive_threshold, adaptive_threshold_downscaled, downscale
+
+    def zx(img, **kw):
+        opts = {
+            "formats": zxingcpp.BarcodeFormat.QRCode,
+            "try_invert": False,
+            "try_downscale": False,
+        }
+        opts.update(kw)
+        return [b.text for b in zxingcpp.read_barcodes(img, **opts)]
+
+    def fallback(g):
+        return zx(g) or zx(adaptive_threshold(g))
+
+    variants = {
+        "grey (ours)": zx,
+        "paper threshold": lambda g: zx(adaptive_threshold(g)),
+        "grey, then threshold if nothing": fallback,
+        "2x downscaled grey": lambda g: zx(downscale(g, 2)),
+        "2x downscaled threshold": lambda g: zx(adaptive_threshold_downscaled(g, 2)),
+        "zxing defaults": lambda g: [b.text for b in zxingcpp.read_barcodes(g)],
+        "zxing try_downscale": lambda g: zx(g, try_downscale=True),
+        "opencv": lambda g: [t for t, _, _ in qr.decode_opencv(g)],
+    }
+    out: dict[str, dict[str, float]] = {}
+    for light in (False, True):
+        shots = [s for s in sim_shots(n, seed=seed + light, light=light) if s.corners is not None]
+        greys = [cv2.cvtColor(s.rgb, cv2.COLOR_RGB2GRAY) for s in shots]
+        for name, fn in variants.items():
+            t0 = time.process_time()
+            found = [fn(g) for g in greys]
+            dt = (time.process_time() - t0) / len(greys)
+            ok = sum(s.payload in f for s, f in zip(shots, found, strict=True))
+            wrong = sum(sum(t != s.payload for t in f) for s, f in zip(shots, found, strict=True))
+            key = f"{'light' if light else 'normal'}: {name}"
+            out[key] = {"rate": ok / len(shots), "wrong": wrong, "ms": 1000 * dt, "n": len(shots)}
+    return out
+
+
 def _main() -> None:
     """Hand-run measurements for the issue note: ``python tests/fakes/synthetic_codes.py``."""
     import argparse
@@ -392,14 +439,25 @@ def _main() -> None:
     from edgeloc.core import vision_bench
 
     p = argparse.ArgumentParser(description=_main.__doc__)
+    p.add_argument("what", choices=("bench", "rates"))
     p.add_argument("--frames", type=int, default=30)
     p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
     args = p.parse_args()
     cv2.setNumThreads(1)
+    if args.what == "rates":
+        res = measure_rates(args.frames)
+        print(
+            json.dumps(
+                {k: {a: round(b, 3) for a, b in v.items()} for k, v in res.items()}, indent=1
+            )
+        )
+        return
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
     with_code = sim_sequence(args.frames, with_code=True)
     without = sim_sequence(args.frames, with_code=False, seed=1)
     res = vision_bench.run_all(
-        with_code, without, time.perf_counter, CameraModel(), base_to_camera(), args.repeat
+        with_code, without, clock, CameraModel(), base_to_camera(), args.repeat
     )
     print(json.dumps({k: round(v, 3) for k, v in res.items()}, indent=2))
 
