@@ -76,8 +76,21 @@ def test_paper_resets_around_the_fix_even_when_amcl_was_right():
     assert amcl.particles[:, 0].std() == pytest.approx(0.05, rel=0.15)
 
 
-def test_gated_fuses_a_consistent_fix_between_the_two():
+def test_gated_only_confirms_when_amcl_is_more_certain_than_the_fix():
     amcl, _ = _tracked()
+    before = amcl.estimate.pose.copy()
+    decision = _fusion("gated").apply(amcl, _fix(before + np.array([0.04, 0.0, 0.0])), TRUTH)
+    assert (decision.action, decision.reason) == (
+        "confirm",
+        "consistent, AMCL already more certain",
+    )
+    assert amcl.estimate.pose == pytest.approx(before)
+
+
+def test_gated_fuses_a_consistent_fix_between_the_two():
+    grid = office()
+    amcl = Amcl(grid, AmclParams(min_particles=2000, max_particles=2000), np.random.default_rng(3))
+    amcl.reset(TRUTH, np.diag([0.15**2, 0.15**2, 0.05**2]))  # uncertain: just (re)started
     before = amcl.estimate
     fix = before.pose + np.array([0.04, 0.0, 0.0])
     fusion = _fusion("gated")

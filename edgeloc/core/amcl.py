@@ -356,7 +356,8 @@ class Amcl:
         if self._uniform:
             self.weights = resample.normalise_log_weights(loglik)
         else:
-            self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
+            with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
+                self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
         self._uniform = False
 
     @property
@@ -416,9 +417,10 @@ class Amcl:
 
     def reweight(self, log_likelihood: ArrayLike) -> None:
         """Multiply the weights by ``exp(log_likelihood)`` per particle (a measurement)."""
-        self.weights = resample.normalise_log_weights(
-            np.log(self.weights) + np.asarray(log_likelihood, dtype=np.float64)
-        )
+        with np.errstate(divide="ignore"):
+            self.weights = resample.normalise_log_weights(
+                np.log(self.weights) + np.asarray(log_likelihood, dtype=np.float64)
+            )
         self._uniform = False
         self._estimate = None
 

@@ -14,11 +14,15 @@ the Kalman filter (:mod:`edgeloc.core.kalman`), then applies the configured poli
     Compare the fix with the AMCL estimate by the Mahalanobis distance of the difference
     under the sum of both covariances.
 
-    * Consistent (d² ≤ ``gate_chi2``): the fix is one more measurement. Each particle's
-      weight is multiplied by the fix's Gaussian likelihood at that particle; if that
-      leaves too few effective particles, a share is re-drawn from the fused Gaussian
-      (information-weighted mean of the two). The estimate then lies between AMCL and the
-      fix as their covariances say, so it is never worse than either alone.
+    * Consistent (d² ≤ ``gate_chi2``): if AMCL is already more certain than the fix (its
+      position variance is the smaller), the fix only confirms it and changes nothing —
+      a code's placement error is the same at every frame, so fusing fix after fix would
+      pull a good estimate towards that error (what made the paper's AMCL+QR worse).
+      Otherwise the fix is one more measurement: each particle's weight is multiplied by
+      the fix's Gaussian likelihood there; if that leaves too few effective particles, a
+      share is re-drawn from the fused Gaussian (information-weighted mean of the two).
+      The estimate then lies between AMCL and the fix as their covariances say, so it is
+      never worse than either alone.
     * Inconsistent: either AMCL is lost (kidnapping, a changed environment) or the fix is
       wrong (a misplaced or forged code, a misread). Reset AMCL to the fix only on evidence
       that AMCL is the one that is wrong: ``reset_codes`` or more codes agree in the fix;
@@ -119,7 +123,7 @@ class LandmarkFix:
 @dataclass(frozen=True)
 class FusionDecision:
     t: float
-    action: str  # "fuse", "reset", "reject", "ignore"
+    action: str  # "confirm", "fuse", "reset", "reject", "ignore"
     reason: str
     mahalanobis2: float
     fix: Array
@@ -198,7 +202,10 @@ class LandmarkFusion:
         self._last_odom = odom
         filtered = self.filter.update(fix.pose, fix.covariance, fix.t, motion)
         z = filtered.pose
-        r = filtered.covariance
+        # The filter's covariance shrinks with every frame as if their errors were
+        # independent; a code's placement error is not, so gate and fuse with one fix's
+        # covariance (floored at the placement/calibration error).
+        r = np.asarray(fix.covariance, dtype=np.float64).copy()
         floor = np.diag(_diag_var(self.params.min_fix_sigma))
         r = r + np.diag(np.maximum(floor - np.diag(r), 0.0))
         current = amcl.pose_at(odom)
@@ -213,6 +220,10 @@ class LandmarkFusion:
         d2 = mahalanobis2(current, est.covariance, z, r)
         if d2 <= self.params.gate_chi2:
             self._pending.corrections.clear()
+            if np.trace(est.covariance[:2, :2]) <= np.trace(r[:2, :2]):
+                return self._decide(
+                    fix.t, "confirm", "consistent, AMCL already more certain", d2, z, current
+                )
             self._fuse(amcl, current, est.covariance, z, r)
             return self._decide(fix.t, "fuse", "consistent", d2, z, current)
         reason = self._reset_evidence(amcl, fix, z, current, scans)
