@@ -20,7 +20,7 @@ from edgeloc.drivers.sick_lms200 import Lms200, Scan, SickSettings, Telegram
 from edgeloc.errors import DeviceTimeout, DeviceUnavailable
 from edgeloc.schema import Invalid
 from edgeloc.sim.emulators import urlhandler
-from edgeloc.sim.emulators.base import EmulatedLine
+from edgeloc.sim.emulators.base import EmulatedLine, FaultSpec, parse_query
 from edgeloc.sim.emulators.content import box_room_ranges
 from edgeloc.sim.emulators.sick_lms200 import SickLms200Emulator, make_emulator
 
@@ -72,6 +72,18 @@ def rate_from_stamps(scans: list[Scan]) -> float:
     stamps = np.array([s.stamp for s in scans])
     assert np.all(np.diff(stamps) > 0)
     return (len(stamps) - 1) / (stamps[-1] - stamps[0])
+
+
+def open_device(transport: str, name: str, query: str, pty_device):
+    """A port for an emulated LMS with URL-style ``query`` options, over ``transport``
+    ("url": the in-process pyserial handler, "pty": a real pseudo-terminal), and a
+    function returning its emulator."""
+    if transport == "url":
+        url = f"lms200://{name}?{query}"
+        return url, lambda: urlhandler.device(url).emulator
+    faults, options = FaultSpec.from_options(parse_query(query))
+    server = pty_device(make_emulator(options), faults=faults)
+    return server.path, lambda: server.emulator
 
 
 def frames(data: bytes) -> list:
@@ -234,11 +246,15 @@ def test_initialises_and_streams_over_the_url_handler() -> None:
     ("start_baud", "streaming"),
     [(9600, False), (19200, False), (38400, False), (500000, False), (38400, True), (500000, True)],
 )
-def test_baud_detection_from_each_start_baud(start_baud: int, streaming: bool) -> None:
-    url = f"lms200://detect{start_baud}?baud={start_baud}&stream={int(streaming)}&units=mm"
-    with Lms200(url, baud=500000, **FAST) as sick:
+@pytest.mark.parametrize("transport", ["url", "pty"])
+def test_baud_detection_from_each_start_baud(
+    transport: str, start_baud: int, streaming: bool, pty_device
+) -> None:
+    query = f"baud={start_baud}&stream={int(streaming)}&units=mm"
+    port, dev = open_device(transport, f"detect{start_baud}", query, pty_device)
+    with Lms200(port, baud=500000, **FAST) as sick:
         assert sick.counters.detected_baud == start_baud
-        assert urlhandler.device(url).emulator.baudrate == 500000
+        assert dev().baudrate == 500000
         assert_whole_and_right([sick.read(1.0)])
 
 
@@ -263,9 +279,11 @@ def test_impossible_variants_are_refused_before_opening() -> None:
         Lms200("lms200://never", angle=100, resolution=0.3)
 
 
-def test_garbled_and_dropped_bytes_cost_scans_not_correctness() -> None:
-    url = "lms200://garble?baud=500000&units=mm&garble=0.0004&drop=0.0002&seed=2"
-    with Lms200(url, baud=500000, **FAST) as sick:
+@pytest.mark.parametrize("transport", ["url", "pty"])
+def test_garbled_and_dropped_bytes_cost_scans_not_correctness(transport: str, pty_device) -> None:
+    query = "baud=500000&units=mm&garble=0.0004&drop=0.0002&seed=2"
+    port, _ = open_device(transport, "garble", query, pty_device)
+    with Lms200(port, baud=500000, **FAST) as sick:
         before = sick.counters.checksum_errors
         scans = poll_for(sick, 1.0)
         assert len(scans) >= 15
@@ -284,12 +302,14 @@ def test_unplug_and_replug_mid_stream_over_the_url_handler() -> None:
         assert_whole_and_right(scans)
 
 
-def test_silent_device_fails_clearly_and_quickly() -> None:
+@pytest.mark.parametrize("transport", ["url", "pty"])
+def test_silent_device_fails_clearly_and_quickly(transport: str, pty_device) -> None:
+    port, _ = open_device(transport, "stuck", "silent=1", pty_device)
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeout, match=r"no answer at 500000/9600/38400/19200 Bd") as info:
-        Lms200("lms200://stuck?silent=1", baud=500000, **FAST)
+        Lms200(port, baud=500000, **FAST)
     assert time.monotonic() - t0 < 3.5
-    assert info.value.device == "sick lms200://stuck?silent=1"
+    assert info.value.device == f"sick {port}"
 
 
 def test_missing_port_is_unavailable() -> None:
@@ -354,8 +374,6 @@ def test_pty_power_cycle_recovery(pty_device) -> None:
 
 
 def test_pty_unplug_replug_reconnects_through_the_link(pty_device) -> None:
-    from edgeloc.sim.emulators.base import FaultSpec
-
     faults = FaultSpec(unplug_after_scans=20, replug_after_s=0.2)
     server = pty_device(SickLms200Emulator(units_mm=True), faults=faults, link=True)
     with Lms200(server.port, baud=500000, **FAST) as sick:
