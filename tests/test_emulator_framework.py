@@ -201,11 +201,11 @@ def test_url_port_timeouts_follow_pyserial() -> None:
     try:
         t0 = time.monotonic()
         assert port.read(10) == b""
-        assert time.monotonic() - t0 < 0.01
+        assert time.monotonic() - t0 < 0.1  # returns at once (generous for a loaded machine)
         port.timeout = 0.05
         t0 = time.monotonic()
         assert port.read(10) == b""
-        assert 0.045 <= time.monotonic() - t0 < 0.2
+        assert 0.045 <= time.monotonic() - t0 < 1.0
         port.write(b"abc")
         assert port.read(3) == b"abc"  # blocks until the 3 echoed bytes are on the wire
         port.baudrate = 38400

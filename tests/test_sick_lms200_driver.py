@@ -69,9 +69,11 @@ def poll_for(sick: Lms200, seconds: float, until=None) -> list[Scan]:
 
 
 def rate_from_stamps(scans: list[Scan]) -> float:
+    """Scans per second from the stamps' least-squares slope (robust to one late read)."""
     stamps = np.array([s.stamp for s in scans])
     assert np.all(np.diff(stamps) > 0)
-    return (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    slope = np.polyfit(np.arange(stamps.size), stamps, 1)[0]
+    return 1.0 / slope
 
 
 def open_device(transport: str, name: str, query: str, pty_device):
