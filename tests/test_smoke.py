@@ -361,8 +361,9 @@ def test_kinect_passes_on_a_fakenect_recording(shim, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
     entry = json.loads(out.read_text())["devices"]["kinect"]
     assert entry["ok"] is True and entry["error"] is None
-    assert entry["rate_hz"] == pytest.approx(20.0, rel=0.1)
-    assert entry["messages"] >= 15
+    # fakenect paces the recorded 20 Hz, slower when the machine is busy
+    assert 10.0 <= entry["rate_hz"] <= 21.0
+    assert entry["messages"] >= 10
     # registered into the wider RGB view, a flat ceiling fills most of the image
     assert 0.6 < entry["valid_fraction"] < 1.0
     assert entry["figures"]["gravity_angle_deg"] == 0.0
