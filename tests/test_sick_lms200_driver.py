@@ -476,3 +476,15 @@ def test_a_stream_that_stops_is_restarted_and_counted() -> None:
         assert sick.counters.timeouts >= 1 and sick.counters.sessions == 2
         assert sick.state == Lms200.STREAMING
         assert_whole_and_right(scans)
+
+
+def test_a_device_that_falls_silent_is_reported_without_raising_from_poll(pty_device) -> None:
+    server = pty_device(SickLms200Emulator(power_on_baud=500000, units_mm=True))
+    with Lms200(server.path, baud=500000, scan_timeout=0.2, **FAST) as sick:
+        sick.read(1.0)
+        server.emulator.boot_delay = 60.0
+        server.power_cycle()  # off, and deaf for a minute while it boots
+        poll_for(sick, 6.0, until=lambda _: "no answer at" in sick.last_error)
+        assert sick.state == Lms200.RECONNECTING and sick.counters.timeouts >= 2
+        with pytest.raises(DeviceTimeout, match=r"no scan within 0.3 s \(.*no answer at"):
+            sick.read(0.3)

@@ -346,6 +346,9 @@ class Lms200:
         except Disconnected as exc:
             self.counters.disconnects += 1
             self._failed(exc)
+        except DeviceTimeout as exc:  # the LMS stopped answering during re-initialisation
+            self.counters.timeouts += 1
+            self._failed(exc)
         except DeviceError as exc:
             self._failed(exc)
 
