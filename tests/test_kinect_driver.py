@@ -498,10 +498,11 @@ def test_probe_summarises_a_run(device):
     clock = FakeClock()
 
     def sleep(dt: float) -> None:
-        time.sleep(0.002)
+        time.sleep(dt)  # real time for the capture threads, as much as simulated
         clock.t += dt
 
-    result = probe(0.5, settings(register=False), CAMERA, clock=clock, sleep=sleep)
+    # 0.4 s: shorter than the 0.5 s stall deadline, so the run sees no stall
+    result = probe(0.4, settings(register=False), CAMERA, clock=clock, sleep=sleep)
     assert result["error"] is None
     assert result["frames"] == 3
     assert result["valid_fraction"] == pytest.approx(1 - 10 / (480 * 640))

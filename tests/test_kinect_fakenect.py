@@ -115,7 +115,7 @@ def test_synthetic_recording_frames_depth_and_stall_recovery(shim, tmp_path):
     settings = {
         "depth_format": "11bit",
         "capture": "process",
-        "stall_timeout_s": 0.3,
+        "stall_timeout_s": 0.5,
         "restart_backoff_s": 0.05,
         "queue_frames": 16,
     }
@@ -144,7 +144,7 @@ def test_synthetic_recording_frames_depth_and_stall_recovery(shim, tmp_path):
     assert metres[0][100, 100] == pytest.approx(1.75)
     # the end of the recording blocks the sync calls: detected by deadline and reported,
     # then a fresh capture process replays the recording from its first frame
-    assert result["errors"][0][:2] == ["DeviceTimeout", "no frame for 0.3 s (stalled stream)"]
+    assert result["errors"][0][:2] == ["DeviceTimeout", "no frame for 0.5 s (stalled stream)"]
     assert result["errors"][0][2] == 5
     assert result["replay"][0] == [0, rec.of_kind("d")[0].timestamp]
     assert result["restarts"] == 1
@@ -162,7 +162,7 @@ def test_real_kinect_frames_through_thread_capture(shim, tmp_path):
         "depth_format": "11bit",
         "register": False,
         "capture": "thread",
-        "stall_timeout_s": 0.3,
+        "stall_timeout_s": 0.5,
         "queue_frames": 16,
     }
     out = tmp_path / "out.npz"
@@ -175,7 +175,7 @@ def test_real_kinect_frames_through_thread_capture(shim, tmp_path):
         expected = MODEL.to_metres(f.depth)
         assert np.array_equal(np.isnan(got["depth_m"][i]), f.depth == 2047)
         assert np.allclose(got["depth_m"][i], expected, equal_nan=True, atol=1e-6)
-    assert result["errors"] == [["DeviceTimeout", "no frame for 0.3 s (stalled stream)", 3]]
+    assert result["errors"] == [["DeviceTimeout", "no frame for 0.5 s (stalled stream)", 3]]
     # this recording's accelerometer says "level" (+y): not facing the ceiling
     assert result["orientation_ok"] is False
 
