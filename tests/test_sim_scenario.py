@@ -231,29 +231,6 @@ at = [-1.5, 0.5]
 """
 
 
-def test_cli_drive_reports_raw_odometry_honestly(tmp_path, capsys):
-    import json
-
-    from edgeloc.runtime.cli import main
-    from edgeloc.runtime.commands.sim import NOT_WIRED
-
-    world = tmp_path / "small.toml"
-    world.write_text(SMALL_WORLD)
-    out, plot = tmp_path / "run.json", tmp_path / "run.png"
-    argv = ["sim", "--world", str(world), "--seed", "5", "--json", str(out), "--plot", str(plot)]
-    assert main(argv) == 0
-    assert plot.stat().st_size > 1000
-    text = capsys.readouterr().out
-    assert NOT_WIRED in text and "laser scans: sick" in text
-    report = json.loads(out.read_text())
-    assert report["note"] == NOT_WIRED and report["finished"] and report["seed"] == 5
-    assert [s["waypoint"] for s in report["stops"]] == [1, 2]
-    assert report["stops"][0]["landmarks_in_view"] == ["A"]
-    assert report["scan_counts"]["urg"] > 50
-    first = report["stops"][0]
-    assert math.dist((first["true_pose"]["x"], first["true_pose"]["y"]), (1.5, 0.0)) < 0.05
-
-
 def test_cli_render_under_a_landmark_and_map(tmp_path, capsys):
     import json
 

@@ -191,7 +191,7 @@ class Loop:
             if decision:
                 self.last_decision = decision
                 self.counters.decisions[decision] = self.counters.decisions.get(decision, 0) + 1
-                if decision not in ("rejected", "ignored"):
+                if decision not in ("reject", "ignore"):
                     self.last_correction = now
 
     # ------------------------------------------------------------------ status and safety

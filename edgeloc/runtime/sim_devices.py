@@ -9,7 +9,6 @@ kept out of the loop's own stage timings (``render_s`` counts it).
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from typing import TYPE_CHECKING
@@ -21,7 +20,6 @@ from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample
 
 if TYPE_CHECKING:
     from edgeloc.sim.scenario import Scenario
-    from edgeloc.sim.world import World
 
 
 class ScenarioClock:
@@ -113,9 +111,10 @@ class SimLaser:
 class SimCamera:
     """The upward Kinect: frames rendered at ``rate_hz`` as simulated time passes.
 
-    ``render="landmarks"`` renders only when some landmark is within ``radius_m`` of the
-    camera axis on the ceiling (a code further out cannot be fully in view, so nothing
-    could be decoded); ``"always"`` renders every frame (what ``edgeloc bench`` measures).
+    ``render="landmarks"`` renders only when some code is fully in view (a code partly out
+    of the image cannot be decoded, so skipping those frames changes no result and saves
+    the simulator most of its rendering); ``"always"`` renders every frame (what
+    ``edgeloc bench`` measures).
     """
 
     name = "camera"
@@ -125,7 +124,6 @@ class SimCamera:
         scenario: Scenario,
         rate_hz: float = 30.0,
         render: str = "always",
-        radius_m: float = 1.6,
         keep: int = 4,
     ) -> None:
         if render not in ("always", "landmarks"):
@@ -134,17 +132,15 @@ class SimCamera:
         self.period = 1.0 / rate_hz
         self.next_frame_time = scenario.now + self.period
         self.render = render
-        self.radius_m = radius_m
         self.queue: deque[FrameSample] = deque(maxlen=keep)  # a real driver drops too
         self.rendered = 0
         self.skipped = 0
         self.render_s = 0.0
-        self._landmarks = _landmark_xy(scenario.world)
 
     def capture(self) -> None:
         t = self.next_frame_time
         self.next_frame_time = t + self.period
-        if self.render == "landmarks" and not self._near_landmark():
+        if self.render == "landmarks" and not self.scenario.landmarks_in_view():
             self.skipped += 1
             return
         t0 = time.process_time()
@@ -155,13 +151,6 @@ class SimCamera:
         self.rendered += 1
         self.queue.append(FrameSample(t, frame.rgb, frame.depth_raw, False, truth=frame.info))
 
-    def _near_landmark(self) -> bool:
-        if self._landmarks.size == 0:
-            return False
-        cam = self.scenario.T_map_camera()[:2, 3]
-        d = np.hypot(self._landmarks[:, 0] - cam[0], self._landmarks[:, 1] - cam[1])
-        return bool(np.any(d < self.radius_m))
-
     def poll(self) -> list[FrameSample]:
         out = list(self.queue)
         self.queue.clear()
@@ -169,15 +158,3 @@ class SimCamera:
 
     def close(self) -> None:
         self.queue.clear()
-
-
-def _landmark_xy(world: World) -> np.ndarray:
-    """True (x, y) of every landmark (where the code really hangs)."""
-    pts = [lm.true_pose[:2] for lm in world.landmarks]
-    return np.array(pts, dtype=np.float64).reshape(-1, 2)
-
-
-def camera_fov_radius(height_m: float, intrinsics: tuple[float, float, float, float]) -> float:
-    """Horizontal radius on a ceiling ``height_m`` above the camera covered by the image."""
-    fx, fy, cx, cy = intrinsics
-    return height_m * math.hypot(cx / fx, cy / fy)

@@ -1,8 +1,9 @@
-"""edgeloc sim [render|map]: drive the simulated robot, look through its camera, or write its map.
+"""edgeloc sim [render|map]: the main job on the simulated robot, its camera, its map.
 
-``edgeloc sim`` drives the route of the world in the simulator and reports, at each
-waypoint stop, the true pose against what raw wheel odometry believes. It does not
-localize yet: the numbers are the drift the localizer will have to correct.
+``edgeloc sim`` runs the whole runtime (the same loop as ``edgeloc run``: AMCL on both
+lasers and odometry, the vision pipeline, the fusion policy) against the simulated robot
+driving the world's route, steering by its own estimate, and reports the error at every
+waypoint stop, with a JSON report and a plot.
 """
 
 from __future__ import annotations
@@ -10,13 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 from pathlib import Path
 from typing import Any
 
-HELP = "simulate the robot in a world: drive the route, render the camera, or write the map"
-
-NOT_WIRED = "localization not wired in yet: raw odometry only"
+HELP = "the whole system on the simulated robot (or: render its camera, write its map)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,12 +29,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--changed", action="store_true", help="switch on the 'changed' variant")
     p.add_argument("--seed", type=int, help="seed of every random source ([sim] seed)")
     p.add_argument("--laps", type=int, default=1, help="laps of the route to drive (default 1)")
+    p.add_argument(
+        "--fusion",
+        choices=("gated", "paper", "off"),
+        help="landmark fusion policy ([fusion] policy; off = AMCL alone, no camera)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        help="pace the run at this multiple of real time (default: as fast as possible)",
+    )
+    p.add_argument(
+        "--wire",
+        action="store_true",
+        help="run the real SICK, URG and base drivers over their protocol emulators",
+    )
+    p.add_argument(
+        "--camera",
+        choices=("landmarks", "always"),
+        default="landmarks",
+        help="render camera frames always, or only when a code is fully in view (default; "
+        "no other frame could yield a fix)",
+    )
+    p.add_argument(
+        "--max-time", type=float, default=3600.0, help="simulated seconds before giving up"
+    )
     p.add_argument("--json", metavar="OUT", help="write the report (or frame info) as JSON")
     p.add_argument(
         "--plot",
         metavar="PNG",
-        help="drive: draw the map with the true path (green), raw odometry (red), "
-        "landmarks (blue) and the stops",
+        help="draw the map with the true (green) and estimated (red) paths, landmarks, "
+        "fixes and the error over time",
     )
     p.add_argument(
         "--pose",
@@ -88,157 +111,67 @@ def _mounts(cfg: Any):
     )
 
 
-def _scenario(cfg: Any, world: Any, seed: int, laps: int):
-    from edgeloc.sim.camera import CameraModel
-    from edgeloc.sim.scenario import Scenario, default_lasers
-
-    return Scenario(
-        world,
-        seed=seed,
-        mounts=_mounts(cfg),
-        base=cfg.sim_base,
-        odometry=cfg.sim_odometry,
-        lasers=default_lasers(cfg.sim),
-        step=cfg.sim.step,
-        laps=laps,
-        camera_model=CameraModel.from_section(cfg.camera),
-    )
-
-
 # --------------------------------------------------------------------------- drive
 
 
 def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, seed: int) -> int:
-    from edgeloc.sim.scenario import drive_route
+    import sys
 
-    world = _world(world_name, changed)
-    scenario = _scenario(cfg, world, seed, args.laps)
-    names = [lm.name for lm in world.landmarks]
-    print(
-        f"edgeloc sim: world {world.name!r}{' (changed)' if changed else ''}, seed {seed}, "
-        f"{args.laps} lap(s) of {len(world.route)} waypoints"
+    from edgeloc.runtime.simjob import SimOptions, run_sim
+
+    options = SimOptions(
+        fusion=args.fusion,
+        laps=args.laps,
+        changed=changed,
+        world=world_name,
+        seed=seed,
+        speed=args.speed,
+        camera=args.camera,
+        wire=args.wire,
+        max_time_s=args.max_time,
     )
-    print(NOT_WIRED)
+    policy = args.fusion or cfg.fusion.policy
     print(
-        f"{'wp':>3} {'lap':>3} {'t [s]':>7}  {'true x':>7} {'true y':>7} {'yaw°':>6}  "
-        f"{'odo drift [m]':>13} {'yaw drift°':>10}  landmarks in view"
+        f"edgeloc sim: world {world_name!r}{' (changed)' if changed else ''}, seed {seed}, "
+        f"{args.laps} lap(s), fusion {policy}, "
+        f"{'real drivers over emulators' if args.wire else 'simulated devices'}",
+        flush=True,
     )
+    live = sys.stdout.isatty()
 
-    wall0 = time.perf_counter()
-    shown = 0
-    true_path: list[Any] = []
-    odom_path: list[Any] = []
-
-    def report_new_stops(sc: Any) -> None:
-        nonlocal shown
-        true_path.append(sc.true_pose)
-        odom_path.append(sc.odometry_in_map())
-        for device in sc.lasers:
-            sc.poll_scans(device)
-        sc.poll_odometry()
-        for stop in sc.stops[shown:]:
-            x, y, yaw = stop.true_pose
-            seen = ", ".join(names[i] for i in stop.landmarks_in_view) or "-"
-            print(
-                f"{stop.waypoint + 1:>3} {stop.lap + 1:>3} {stop.time:7.1f}  {x:7.2f} {y:7.2f} "
-                f"{math.degrees(yaw):6.1f}  {stop.drift:13.3f} "
-                f"{math.degrees(stop.yaw_drift):10.1f}  {seen}",
-                flush=True,
-            )
-        shown = len(sc.stops)
-
-    result = drive_route(scenario, on_tick=report_new_stops, max_time=3600.0 * args.laps)
-    wall = time.perf_counter() - wall0
-    counts = ", ".join(f"{d} {n}" for d, n in result.scan_counts.items())
-    drifts = [s.drift for s in result.stops]
-    print(
-        f"simulated {result.duration:.0f} s in {wall:.1f} s "
-        f"({result.duration / max(wall, 1e-9):.0f}x real time); laser scans: {counts}; "
-        f"wheel slips: {scenario.wheel_slips}"
-    )
-    if drifts:
-        print(
-            f"raw odometry drift at the stops: mean {sum(drifts) / len(drifts):.3f} m, "
-            f"max {max(drifts):.3f} m ({NOT_WIRED})"
+    def progress(p: dict[str, Any]) -> None:
+        line = (
+            f"wp {p['waypoint'] + 1:>2} lap {p['lap'] + 1}  error {p['error_m'] * 100:5.1f} cm"
+            f"  mean {p['mean_m'] * 100:5.1f} cm  fixes {p['fixes']:>5}  t {p['sim_t']:6.1f} s"
+            f"  cpu {p['cpu_s']:6.1f} s  {p['status']}"
         )
-    if not result.finished:
+        print(("\r" + line) if live else line, end="" if live else "\n", flush=True)
+
+    report = run_sim(cfg, options, progress=progress)
+    if live:
+        print()
+    stats = report.error_stats()
+    speedup = report.sim_time_s / max(report.wall_s, 1e-9)
+    print(
+        f"simulated {report.sim_time_s:.0f} s in {report.wall_s:.1f} s ({speedup:.1f}x real "
+        f"time); {report.loop['ticks']} ticks, {report.loop['overruns']} overruns, "
+        f"{report.loop['fixes']} landmark fixes {report.loop['decisions']}"
+    )
+    if stats["n"]:
+        print(
+            f"error at the {stats['n']} stops: mean {stats['mean_m'] * 100:.1f} cm, "
+            f"sd {stats['sd_m'] * 100:.1f} cm, max {stats['max_m'] * 100:.1f} cm"
+        )
+    if not report.finished:
         print("route NOT finished within the time limit")
-    if args.plot:
-        plot_run(world, true_path, odom_path, result.stops, args.plot)
-        print(f"wrote {args.plot}")
     if args.json:
-        report = {
-            "world": world.name,
-            "changed": changed,
-            "applied_changes": list(world.applied),
-            "seed": seed,
-            "laps": args.laps,
-            "note": NOT_WIRED,
-            "finished": result.finished,
-            "sim_duration_s": result.duration,
-            "wall_s": wall,
-            "scan_counts": dict(result.scan_counts),
-            "wheel_slips": scenario.wheel_slips,
-            "stops": [
-                {
-                    "waypoint": s.waypoint + 1,
-                    "lap": s.lap + 1,
-                    "time_s": s.time,
-                    "true_pose": _pose_json(s.true_pose),
-                    "odometry_pose": _pose_json(s.odometry_in_map),
-                    "odometry_drift_m": s.drift,
-                    "odometry_yaw_drift_deg": math.degrees(s.yaw_drift),
-                    "landmarks_in_view": [names[i] for i in s.landmarks_in_view],
-                }
-                for s in result.stops
-            ],
-        }
-        _write_json(args.json, report)
-    return 0 if result.finished else 1
+        _write_json(args.json, report.to_json())
+    if args.plot:
+        from edgeloc.runtime.report_plot import plot_sim_run
 
-
-def plot_run(world: Any, true_path: Any, odom_path: Any, stops: Any, path: str) -> None:
-    """PNG of the unchanged map (changed furniture in grey), true and odometry paths."""
-    import cv2
-    import numpy as np
-
-    from edgeloc.errors import ConfigError
-    from edgeloc.sim.floorplan import rasterize, to_pgm_pixels
-
-    scale = 2  # image pixels per map cell
-    grid = rasterize(world.unchanged())
-    truth = rasterize(world)
-    img = cv2.cvtColor(to_pgm_pixels(grid), cv2.COLOR_GRAY2BGR)
-    changed = (truth.cells[::-1] == 100) & (grid.cells[::-1] != 100)
-    img[changed] = (150, 150, 150)
-    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    rows = grid.cells.shape[0]
-
-    def px(xy: Any) -> Any:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        c = (xy[:, 0] - grid.origin[0]) / grid.resolution * scale
-        r = (rows - (xy[:, 1] - grid.origin[1]) / grid.resolution) * scale
-        return np.round(np.column_stack([c, r])).astype(np.int32)
-
-    for poses, colour in ((odom_path, (40, 40, 220)), (true_path, (40, 160, 40))):
-        if len(poses) > 1:
-            cv2.polylines(img, [px(np.array(poses)[:, :2])], False, colour, 2, cv2.LINE_AA)
-    for lm in world.landmarks:
-        ((c, r),) = px(lm.true_pose[:2])
-        cv2.rectangle(img, (c - 3, r - 3), (c + 3, r + 3), (200, 90, 20), -1)
-    for stop in stops:
-        ((c, r),) = px(stop.true_pose[:2])
-        cv2.circle(img, (c, r), 5, (0, 110, 0), 2)
-        cv2.putText(
-            img, str(stop.waypoint + 1), (c + 6, r - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-            (0, 0, 0), 1, cv2.LINE_AA,
-        )  # fmt: skip
-    cv2.putText(
-        img, NOT_WIRED, (10, img.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 200), 1,
-        cv2.LINE_AA,
-    )  # fmt: skip
-    if not cv2.imwrite(path, img):
-        raise ConfigError(f"{path}: could not write the plot (is it .png?)")
+        plot_sim_run(_world(world_name, changed), report, args.plot)
+        print(f"wrote {args.plot}")
+    return 0 if report.finished else 1
 
 
 def _pose_json(pose: Any) -> dict[str, float]:

@@ -1,0 +1,68 @@
+"""Config → objects: the one place that knows how sections map onto constructors."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from edgeloc.core.geometry import se3_from_xyz_rpy
+from edgeloc.runtime.config import Config
+from edgeloc.runtime.settings.robot import CameraSettings, RobotSettings
+from edgeloc.runtime.settings.runtime import LandmarkSettings
+
+
+def T_base_camera(cfg: Config) -> np.ndarray:
+    """4x4 pose of ``camera_rgb_optical`` in ``base_link`` from ``[robot]``."""
+    robot: RobotSettings = cfg.get(RobotSettings)
+    return se3_from_xyz_rpy(robot.camera_xyz, [math.radians(a) for a in robot.camera_rpy])
+
+
+def sensor_mounts(cfg: Config) -> Any:
+    from edgeloc.sim.robot import SensorMounts
+
+    r: RobotSettings = cfg.get(RobotSettings)
+    return SensorMounts.from_degrees(
+        r.front_laser_pose, r.rear_laser_pose, r.camera_xyz, r.camera_rpy
+    )
+
+
+def sim_camera_model(cfg: Config) -> Any:
+    from edgeloc.sim.camera import CameraModel
+
+    return CameraModel.from_section(cfg.get(CameraSettings))
+
+
+def site_key(cfg: Config) -> bytes | None:
+    lm: LandmarkSettings = cfg.get(LandmarkSettings)
+    if not lm.site_key_file:
+        return None
+    from edgeloc.runtime.keys import read_site_key
+
+    return read_site_key(lm.site_key_file)
+
+
+def make_vision(cfg: Config, mode: str | None = None) -> Any:
+    """The vision pipeline from ``[vision]``, ``[camera]``, ``[robot]``, ``[landmarks]``."""
+    from dataclasses import replace
+
+    from edgeloc.core.depth import CameraModel
+    from edgeloc.core.vision import VisionParams, VisionPipeline
+
+    params: VisionParams = cfg.get(VisionParams)
+    if mode is not None:
+        params = replace(params, mode=mode)
+    return VisionPipeline(
+        params,
+        CameraModel.from_settings(cfg.get(CameraSettings)),
+        T_base_camera(cfg),
+        site_key=site_key(cfg),
+    )
+
+
+def make_fusion(cfg: Config, policy: str | None, rng: np.random.Generator) -> Any:
+    """The landmark fusion policy, or None for ``off`` (AMCL alone)."""
+    from edgeloc.runtime.fusion_adapter import make_policy
+
+    return make_policy(cfg, policy, rng)

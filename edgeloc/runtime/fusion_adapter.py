@@ -1,0 +1,48 @@
+"""The landmark fusion policy, built from ``[fusion]`` and ``[kalman]``, fed vision fixes."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from edgeloc.core.amcl import Amcl
+from edgeloc.core.fusion import FusionParams, LandmarkFix, LandmarkFusion
+from edgeloc.core.kalman import KalmanParams
+from edgeloc.runtime.config import Config
+
+
+class FusionPolicyAdapter:
+    """Turns the vision pipeline's fused ``RobotFix`` into a fusion ``LandmarkFix``."""
+
+    def __init__(self, fusion: LandmarkFusion) -> None:
+        self.fusion = fusion
+        self.last = None
+
+    @property
+    def policy(self) -> str:
+        return self.fusion.params.policy
+
+    def apply(self, amcl: Amcl, fix: Any, t: float, odom: np.ndarray, scans: list[Any]) -> str:
+        landmark_fix = LandmarkFix(
+            pose=(float(fix.pose[0]), float(fix.pose[1]), float(fix.pose[2])),
+            covariance=np.asarray(fix.covariance, dtype=np.float64),
+            codes=len(fix.payloads),
+            t=t,
+        )
+        self.last = self.fusion.apply(amcl, landmark_fix, odom, scans or None)
+        return self.last.action
+
+    def counters(self) -> dict[str, int]:
+        return dict(self.fusion.counts)
+
+
+def make_policy(cfg: Config, policy: str | None, rng: np.random.Generator) -> Any:
+    """``None`` for policy ``off`` (AMCL alone, no camera work); else the adapter."""
+    params: FusionParams = cfg.get(FusionParams)
+    if policy is not None:
+        params = replace(params, policy=policy)
+    if params.policy == "off":
+        return None
+    return FusionPolicyAdapter(LandmarkFusion(params, cfg.get(KalmanParams), rng))

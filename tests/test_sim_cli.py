@@ -1,0 +1,38 @@
+"""``edgeloc sim`` end to end on a small world: the whole loop, the report and the plot."""
+
+import json
+import math
+
+from test_sim_scenario import SMALL_WORLD
+
+from edgeloc.runtime.cli import main
+
+
+def test_sim_runs_the_whole_loop_and_reports(tmp_path, capsys):
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+    out, plot = tmp_path / "run.json", tmp_path / "run.png"
+    argv = ["sim", "--world", str(world), "--seed", "5", "--json", str(out), "--plot", str(plot)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "fusion gated" in text and "error at the 2 stops" in text
+    report = json.loads(out.read_text())
+    assert report["finished"] and report["options"]["seed"] == 5
+    assert [s["waypoint"] for s in report["stops"]] == [0, 1]
+    first = report["stops"][0]
+    assert math.dist(first["true_pose"][:2], (1.5, 0.0)) < 0.1  # it drove by its estimate
+    assert report["errors"]["max_m"] < 0.10  # localized all the way
+    assert report["loop"]["fixes"] > 0  # the code above waypoint 1 was seen and used
+    assert report["loop"]["decisions"].get("fuse", 0) > 0
+    assert report["loop"]["overruns"] == 0
+    assert plot.stat().st_size > 5000
+
+
+def test_sim_off_policy_runs_without_camera(tmp_path, capsys):
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+    out = tmp_path / "run.json"
+    assert main(["sim", "--world", str(world), "--fusion", "off", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["loop"]["camera_frames"] == 0 and report["sim"]["frames_rendered"] == 0
+    assert report["errors"]["n"] == 2
