@@ -120,7 +120,7 @@ def test_fault_spec_from_query() -> None:
     assert spec == FaultSpec(
         garble_rate=0.01, drop_rate=0.001, unplug_after_scans=50, silent=True, seed=3
     )
-    assert spec.any and not FaultSpec(seed=4).any
+    assert spec.active and not FaultSpec(seed=4).active
     spec, rest = FaultSpec.from_options({"garble": "0.5", "baud": "38400"})
     assert spec.garble_rate == 0.5 and rest == {"baud": "38400"}
 

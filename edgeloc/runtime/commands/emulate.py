@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{args.link} -> {server.path}", flush=True)
             print(
                 f"emulating {args.device} at {emulator.baudrate} Bd"
-                f"{' with faults ' + args.faults if faults.any else ''}; Ctrl-C to stop",
+                f"{' with faults ' + args.faults if faults.active else ''}; Ctrl-C to stop",
                 file=sys.stderr,
                 flush=True,
             )

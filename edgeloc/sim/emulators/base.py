@@ -195,7 +195,8 @@ class FaultSpec:
             raise ConfigError("fault replug_after must not be negative")
 
     @property
-    def any(self) -> bool:
+    def active(self) -> bool:
+        """Whether any fault is switched on (the seed alone is none)."""
         return self != FaultSpec(seed=self.seed)
 
     @classmethod
