@@ -207,14 +207,15 @@ def depth_points(
     *,
     registered: bool | None = None,
     stride: int = 1,
+    ranges: tuple[float, float] = (0.4, MAX_RANGE_M),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Valid depth readings that land in ``rgb_box`` of the RGB image, as RGB-frame points.
 
     ``depth`` is the frame as delivered (see :meth:`CameraModel.depth_metres`); only the
     window needed is converted. Returns ``(points (N, 3) in the RGB optical frame, their
     RGB pixels (N, 2))``. Unregistered depth: the box is mapped into the depth image over
-    the whole 0.4-10 m range of parallax (``fx * baseline / z``, a few px), back-projected,
-    shifted into the RGB frame and re-projected.
+    the parallax (``fx * baseline / z``, a few px) of the distances in ``ranges``,
+    back-projected, shifted into the RGB frame and re-projected.
     """
     d = np.asarray(depth)
     h, w = d.shape
@@ -239,8 +240,8 @@ def depth_points(
         dtype=np.float64,
     )
     rays = camera.rgb.rays(corners)
-    near = camera.depth.project(rays * 0.4 + t)
-    far = camera.depth.project(rays * MAX_RANGE_M + t)
+    near = camera.depth.project(rays * ranges[0] + t)
+    far = camera.depth.project(rays * ranges[1] + t)
     dbox = Box.around(np.vstack([near, far]), 1.0, w, h)
     if dbox.empty:
         return np.zeros((0, 3)), np.zeros((0, 2))
@@ -419,6 +420,30 @@ def fit_plane(
         normal, offset = -normal, -offset
     rms = float(np.sqrt(np.mean(r[inl] ** 2))) if np.any(inl) else float("inf")
     return Plane(normal=normal, offset=offset, rms=rms, inliers=int(inl.sum()))
+
+
+def refit_plane(
+    points: ArrayLike, previous: Plane, *, inlier_m: float = 0.01, min_share: float = 0.7
+) -> Plane | None:
+    """One weighted refit starting from last frame's plane (tracking: a level robot sees
+    the same ceiling plane from frame to frame). None if too few points still fit it,
+    so the caller falls back to :func:`fit_plane`."""
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) < 3:
+        return None
+    r = p @ previous.normal - previous.offset
+    inl = np.abs(r) < 2.0 * inlier_m
+    if np.count_nonzero(inl) < max(min_share * len(p), 3):
+        return None
+    normal, offset = _weighted_plane(p[inl], np.ones(int(np.count_nonzero(inl))))
+    if normal[2] < 0:
+        normal, offset = -normal, -offset
+    r = p @ normal - offset
+    inl = np.abs(r) < inlier_m
+    if np.count_nonzero(inl) < max(min_share * len(p), 3):
+        return None
+    rms = float(np.sqrt(np.mean(r[inl] ** 2)))
+    return Plane(normal=normal, offset=offset, rms=rms, inliers=int(np.count_nonzero(inl)))
 
 
 def _weighted_plane(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:

@@ -32,6 +32,7 @@ from edgeloc.core.geometry import (
     rpy_from_matrix,
     se3_inverse,
     se3_to_se2,
+    wrap_angle,
 )
 from edgeloc.core.landmark_pose import Reject
 
@@ -81,16 +82,6 @@ class FixLimits:
     agree_rad: float = math.radians(8.0)
 
 
-def _perturbed(t: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Left perturbation of a 4x4 pose by (δp, δθ) in its parent frame (first order)."""
-    wx, wy, wz = delta[3:]
-    skew = np.array([[1.0, -wz, wy], [wz, 1.0, -wx], [-wy, wx, 1.0]])
-    out = t.copy()
-    out[:3, 3] += delta[:3]
-    out[:3, :3] = skew @ t[:3, :3]
-    return out
-
-
 def landmark_fix(
     payload: str,
     T_map_landmark: NDArray[np.float64],
@@ -112,37 +103,39 @@ def landmark_fix(
     the z / roll / pitch residuals.
     """
     inv_bc = se3_inverse(T_base_camera)
-
-    map_l = se3_to_se2(T_map_landmark)
-
-    def compose(t_cl: NDArray[np.float64]) -> NDArray[np.float64]:
-        if planar:
-            return _planar_fix(map_l, se3_to_se2(T_base_camera @ t_cl))
-        return se3_to_se2(T_map_landmark @ se3_inverse(t_cl) @ inv_bc)
-
     t_mb = T_map_landmark @ se3_inverse(T_camera_landmark) @ inv_bc
-    pose = compose(T_camera_landmark)
+    # the measured pose and its six perturbations (numerical Jacobian), all at once
     eps = 1e-6
-    jac = np.zeros((3, 6))
-    for i in range(6):
-        d = np.zeros(6)
-        d[i] = eps
-        p = compose(_perturbed(T_camera_landmark, d))
-        diff = p - pose
-        diff[2] = float(angle_diff(p[2], pose[2]))
-        jac[:, i] = diff / eps
+    stack = np.repeat(T_camera_landmark[None], 7, axis=0)
+    stack[1:4, :3, 3] += eps * np.eye(3)
+    for i in range(3):
+        w = np.zeros(3)
+        w[i] = eps
+        skew = np.array([[1.0, -w[2], w[1]], [w[2], 1.0, -w[0]], [-w[1], w[0], 1.0]])
+        stack[4 + i, :3, :3] = skew @ T_camera_landmark[:3, :3]
+    if planar:
+        base_l = T_base_camera @ stack
+        map_l = se3_to_se2(T_map_landmark)
+        yaw = map_l[2] - np.arctan2(base_l[:, 1, 0], base_l[:, 0, 0])
+        c, s = np.cos(yaw), np.sin(yaw)
+        bx, by = base_l[:, 0, 3], base_l[:, 1, 3]
+        poses = np.column_stack([map_l[0] - (c * bx - s * by), map_l[1] - (s * bx + c * by), yaw])
+    else:
+        inv = np.zeros_like(stack)
+        rt = np.transpose(stack[:, :3, :3], (0, 2, 1))
+        inv[:, :3, :3] = rt
+        inv[:, :3, 3] = -np.einsum("nij,nj->ni", rt, stack[:, :3, 3])
+        inv[:, 3, 3] = 1.0
+        t = T_map_landmark @ inv @ inv_bc
+        poses = np.column_stack([t[:, 0, 3], t[:, 1, 3], np.arctan2(t[:, 1, 0], t[:, 0, 0])])
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    pose = poses[0].copy()
+    diff = poses[1:] - pose
+    diff[:, 2] = angle_diff(poses[1:, 2], pose[2])
+    jac = diff.T / eps
     cov = jac @ covariance6 @ jac.T + np.diag([1e-8, 1e-8, 1e-8])
     roll, pitch, _ = rpy_from_matrix(t_mb[:3, :3])
     return LandmarkFix(payload, pose, cov, float(t_mb[2, 3]), roll, pitch, t_mb)
-
-
-def _planar_fix(map_l: NDArray[np.float64], base_l: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``map_l ⊕ base_l⁻¹`` for single poses in plain floats (called 7x per landmark)."""
-    yaw = map_l[2] - base_l[2]
-    c, s = math.cos(yaw), math.sin(yaw)
-    x = map_l[0] - (c * base_l[0] - s * base_l[1])
-    y = map_l[1] - (s * base_l[0] + c * base_l[1])
-    return np.array([x, y, math.atan2(math.sin(yaw), math.cos(yaw))])
 
 
 def residual_problem(fix: LandmarkFix, limits: FixLimits) -> str | None:

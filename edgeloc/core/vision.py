@@ -32,10 +32,12 @@ from edgeloc.core import qr
 from edgeloc.core.depth import (
     Box,
     CameraModel,
+    Plane,
     depth_points,
     fit_plane,
     paper_corner_points,
     quantisation_step,
+    refit_plane,
 )
 from edgeloc.core.depth import register_to_rgb as _register
 from edgeloc.core.landmark import LandmarkPose, decode_payload
@@ -105,7 +107,7 @@ class VisionParams:
     refine_corners: bool = key(True, "sub-pixel corners from the finder-pattern edges")
     tracker: bool = key(True, "decode near the last positions first, full frame when needed")
     tracker_margin: float = key(
-        0.5, "ROI margin around the last corners", unit="code sides", minimum=0.0
+        0.3, "ROI margin around the last corners", unit="code sides", minimum=0.0
     )
     tracker_full_frame_every: int = key(
         5, "also decode the full frame every N frames, to pick up new codes", minimum=1
@@ -222,6 +224,8 @@ class VisionPipeline:
         self._decode = qr.decoder(backend)
         self._geometry = params.geometry_limits()
         self._fix_limits = params.fix_limits()
+        # last frame's depth plane per tracked code: the start of this frame's refit
+        self._planes: dict[str, Plane] = {}
         self._tracker = (
             qr.Tracker(
                 margin=params.tracker_margin,
@@ -245,8 +249,10 @@ class VisionPipeline:
         )
 
     def reset(self) -> None:
+        """Forget tracked codes and their planes (call when the stream restarts)."""
         if self._tracker is not None:
             self._tracker.reset()
+        self._planes.clear()
 
     # ------------------------------------------------------------------ stages
 
@@ -308,13 +314,26 @@ class VisionPipeline:
             # Kinect depth noise is correlated over ~10 px blobs: a few hundred samples
             # carry all the information, and the fit cost grows with the count.
             stride = max(1, int(math.sqrt((box.x1 - box.x0) * (box.y1 - box.y0) / 300.0)))
-            pts, uv = depth_points(depth, cam, box, registered=registered, stride=stride)
+            # range from the apparent size sets the parallax window (generous: ±40 %)
+            z_guess = cam.rgb.fx * p.code_size_m / max(det.side_px, 1.0)
+            pts, uv = depth_points(
+                depth,
+                cam,
+                box,
+                registered=registered,
+                stride=stride,
+                ranges=(max(0.7 * z_guess, 0.3), min(1.4 * z_guess + 0.2, 10.0)),
+            )
             inside = _inside_quad(uv, sheet)
             pts = pts[inside]
             if len(pts) >= p.min_depth_points:
                 z = float(np.partition(pts[:, 2], len(pts) // 2)[len(pts) // 2])
                 tol = max(p.plane_inlier_m, 2.5 * quantisation_step(cam.disparity, z))
-                plane = fit_plane(pts, inlier_m=tol, min_points=p.min_depth_points)
+                previous = self._planes.get(det.payload)
+                if previous is not None:
+                    plane = refit_plane(pts, previous, inlier_m=tol)
+                if plane is None:
+                    plane = fit_plane(pts, inlier_m=tol, min_points=p.min_depth_points)
         if plane is None or plane.inliers < p.min_depth_points:
             if not p.pnp_fallback:
                 raise PoseRejected(Reject.NO_DEPTH, "too few depth readings inside the code")
@@ -336,6 +355,8 @@ class VisionPipeline:
                 focal_px=cam.rgb.fx,
             )
             return CameraLandmark(t, cov, pts3, side, "pnp")
+        if self._tracker is not None:
+            self._planes[det.payload] = plane
         t, pts3, side, rms, area = plane_pose(corners, plane, cam.rgb)
         check_geometry(t, side, rms, area, self._geometry)
         rng = float(np.linalg.norm(t[:3, 3]))
