@@ -15,6 +15,7 @@ import pytest
 from fakes import fakenect
 
 from edgeloc.core.depth import DisparityModel
+from edgeloc.drivers.kinect import KinectSettings, check_orientation
 from edgeloc.drivers.kinect_recording import RawTilt, write_recording
 from edgeloc.errors import ConfigError
 from edgeloc.runtime import config
@@ -25,7 +26,10 @@ from edgeloc.runtime.smoke import (
     DeadlineClock,
     SmokeResult,
     WireTally,
+    _FrameSummary,
+    _KinectProbe,
     _OpenDeadline,
+    _Window,
     link_failures,
     rate_from_stamps,
     report_json,
@@ -385,3 +389,44 @@ def test_kinect_without_a_device_fails_clearly(tmp_path):
         ("libfreenect sees 0 Kinect(s)", "Python binding 'freenect' cannot be imported")
     ), entry["error"]
     assert f"FAIL kinect 0: {entry['error']}" in proc.stdout
+
+
+def test_implausible_battery_fails():
+    result = smoke_device("base", config.defaults(), seconds=SECONDS,
+                          port=_url("base", "battery=12"))  # fmt: skip
+    assert result.failures == ("battery 12.0 V outside the plausible 20…32 V",)
+    assert result.rate_hz >= 5.0 and result.figures["battery_v"] == 12.0
+
+
+def _judged_kinect(frames: list[_FrameSummary], accel: tuple[float, float, float]) -> SmokeResult:
+    settings = KinectSettings()
+    probe = _KinectProbe(settings, CameraSettings(), 1.0, 9.0, time.monotonic)
+    probe.frames = frames
+    probe.orientation = check_orientation(
+        accel, settings.gravity_expected, settings.gravity_tolerance_deg
+    )
+    return probe.judge(_Window(start=0.0, end=1.0, before={"restarts": 0}, after={"restarts": 1}))
+
+
+def test_kinect_judgement_facing_up_and_time_stamps():
+    period = 2_000_000  # 30 Hz in 60 MHz ticks, wrapping past 2**32 half way
+    ticks = [(2**32 - 10 * period + i * period) % 2**32 for i in range(30)]
+    good = [_FrameSummary(i / 30, t, t + 100, 0.8) for i, t in enumerate(ticks)]
+    result = _judged_kinect(good, (0.0, 0.3, 9.8))
+    assert result.rate_hz == pytest.approx(30.0)
+    assert result.valid_fraction == pytest.approx(0.8)
+    assert result.figures["gravity_angle_deg"] == pytest.approx(1.8, abs=0.1)
+    assert result.failures == ("capture restarted 1 times while reading",)
+    # level instead of looking up, a repeated frame, depth mostly missing
+    bad = [*good[:10], good[9], *good[10:]]
+    bad = [_FrameSummary(i / 31, f.rgb_timestamp, f.depth_timestamp, 0.2) for i, f in
+           enumerate(bad)]  # fmt: skip
+    result = _judged_kinect(bad, (0.0, 9.8, 0.0))
+    assert result.failures == (
+        "RGB device time stamps not increasing 1 times",
+        "depth device time stamps not increasing 1 times",
+        "only 20% of depth pixels valid (at least 50%: lens covered, too close, or facing a "
+        "window?)",
+        "capture restarted 1 times while reading",
+        "accelerometer: 90° away from facing up (tolerance 20°; is it mounted looking up?)",
+    )

@@ -279,6 +279,7 @@ class _Probe:
 
     device = ""
     what = "messages"
+    stop_on_first_problem = False  # fail at once when poll() raises before the first message
 
     def __init__(self, port: str, seconds: float, open_timeout: float, clock: Clock) -> None:
         self.port = port
@@ -353,8 +354,6 @@ class _Probe:
         finally:
             self.close(driver)
         return replace(self.judge(window), open_s=opened, seconds=window.end - window.start)
-
-    stop_on_first_problem = False
 
     def _take(self, driver: Any, in_window: bool) -> int:
         try:
@@ -630,7 +629,7 @@ class _FrameSummary:
 class _KinectProbe(_Probe):
     device = "kinect"
     what = "frames"
-    stop_on_first_problem = True  # a capture that fails to start does not get a second go
+    stop_on_first_problem = True  # a capture that cannot start gets no second go here
 
     def __init__(self, settings: KinectSettings, camera: Any, *args: Any) -> None:
         super().__init__(str(settings.index), *args)

@@ -71,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     results = []
     for name in names:
         where = args.port or _configured_port(cfg, name)
-        print(f"smoke: {name} {where}: reading {args.seconds:g} s …", file=sys.stderr, flush=True)
+        print(f"smoke: {name} {where}: opening, then reading {args.seconds:g} s …",
+              file=sys.stderr, flush=True)  # fmt: skip
         results.append(
             smoke.smoke_device(
                 name, cfg, seconds=args.seconds, port=args.port, open_timeout=args.open_timeout
