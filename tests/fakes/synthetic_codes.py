@@ -428,6 +428,59 @@ def measure_rates(n: int = 60, seed: int = 7) -> dict[str, dict[str, float]]:
     return out
 
 
+def measure_accuracy(n: int = 80, light: bool = False, seed: int = 1) -> dict[str, dict]:
+    """Decode rate and pose errors (medians, p90) of ours, the paper's pipeline, and ours
+    with the paper's corner-depth lookup, on simulator frames at 1.7-2.0 m."""
+    import math
+
+    from edgeloc.core.geometry import angle_diff
+    from edgeloc.core.vision import VisionParams, VisionPipeline
+
+    shots = [s for s in sim_shots(n, seed=seed, light=light) if s.corners is not None]
+    configs = {
+        "ours": VisionParams(tracker=False),
+        "paper": VisionParams(mode="paper"),
+        "ours with paper depth lookup": VisionParams(tracker=False, depth_method="paper"),
+    }
+    out = {}
+    for name, params in configs.items():
+        pipe = VisionPipeline(params, CameraModel(), base_to_camera())
+        dec = wrong = 0
+        pos, yaw, rp, ry, rej = [], [], [], [], {}
+        for s in shots:
+            res = pipe.process(s.rgb, s.depth_raw)
+            dec += any(d.payload == s.payload for d in res.detections)
+            wrong += sum(d.payload != s.payload for d in res.detections)
+            for r in res.rejections:
+                rej[str(r.reason)] = rej.get(str(r.reason), 0) + 1
+            for o in res.observations:
+                t = o.camera.T_camera_landmark
+                pos.append(100 * float(np.linalg.norm(t[:3, 3] - s.T_camera_landmark[:3, 3])))
+                d_r = t[:3, :3].T @ s.T_camera_landmark[:3, :3]
+                yaw.append(abs(math.degrees(math.atan2(d_r[1, 0], d_r[0, 0]))))
+            if res.fix is not None:
+                rp.append(100 * float(np.hypot(*(res.fix.pose[:2] - s.robot_pose[:2]))))
+                ry.append(abs(math.degrees(float(angle_diff(res.fix.yaw, s.robot_pose[2])))))
+
+        def stats(v: list[float]) -> list[float]:
+            return (
+                [round(float(np.median(v)), 3), round(float(np.percentile(v, 90)), 3)] if v else []
+            )
+
+        out[name] = {
+            "frames": len(shots),
+            "decoded": round(dec / len(shots), 3),
+            "wrong_payloads": wrong,
+            "fixes": len(rp),
+            "rejections": rej,
+            "camera_pos_cm_med_p90": stats(pos),
+            "camera_yaw_deg_med_p90": stats(yaw),
+            "robot_pos_cm_med_p90": stats(rp),
+            "robot_yaw_deg_med_p90": stats(ry),
+        }
+    return out
+
+
 def _main() -> None:
     """Hand-run measurements for the issue note: ``python tests/fakes/synthetic_codes.py``."""
     import argparse
@@ -439,12 +492,16 @@ def _main() -> None:
     from edgeloc.core import vision_bench
 
     p = argparse.ArgumentParser(description=_main.__doc__)
-    p.add_argument("what", choices=("bench", "rates"))
+    p.add_argument("what", choices=("bench", "rates", "accuracy", "accuracy-light"))
     p.add_argument("--frames", type=int, default=30)
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
     args = p.parse_args()
     cv2.setNumThreads(1)
+    if args.what.startswith("accuracy"):
+        res = measure_accuracy(args.frames, light=args.what == "accuracy-light")
+        print(json.dumps(res, indent=1))
+        return
     if args.what == "rates":
         res = measure_rates(args.frames)
         print(
