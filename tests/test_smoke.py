@@ -29,6 +29,8 @@ from edgeloc.runtime.smoke import (
     _FrameSummary,
     _KinectProbe,
     _OpenDeadline,
+    _ScanSummary,
+    _SickProbe,
     _Window,
     link_failures,
     rate_from_stamps,
@@ -287,7 +289,8 @@ def test_silent_device_fails_within_its_deadline(device, open_timeout, cause):
 def test_silent_hokuyo_on_a_pty_through_the_cli(pty_device, tmp_path, capsys):
     server = pty_device(hokuyo_urg.make_emulator({}), FaultSpec(silent=True))
     out = tmp_path / "smoke.json"
-    rc = main(["smoke", "--device", "hokuyo", "--port", server.path, "--json", str(out)])
+    rc = main(["smoke", "--device", "hokuyo", "--port", server.path, "--seconds", "1",
+               "--json", str(out)])  # fmt: skip
     assert rc == 1
     lines = capsys.readouterr().out.splitlines()
     assert lines[-2] == (
@@ -429,4 +432,23 @@ def test_kinect_judgement_facing_up_and_time_stamps():
         "window?)",
         "capture restarted 1 times while reading",
         "accelerometer: 90° away from facing up (tolerance 20°; is it mounted looking up?)",
+    )
+
+
+def test_laser_judgement_shape_span_and_validity():
+    probe = _SickProbe(config.defaults().sick, 1.0, 20.0, time.monotonic)
+    assert probe.expected_values == 361 and probe.span == (0.0, 32.767)
+    stamps = [0.19 * i for i in range(6)]
+    probe.scans = [_ScanSummary(t, 361, 300, 0) for t in stamps]
+    counters = {"frames": 6, "bytes_in": 4392, "naks": 0, "bad_scans": 0}
+    window = _Window(start=0.0, end=1.0, before=dict.fromkeys(counters, 0), after=counters)
+    result = probe.judge(window)
+    assert result.ok, result.failures
+    assert result.valid_fraction == pytest.approx(300 / 361)
+    assert result.rate_hz == pytest.approx(1 / 0.19)
+    probe.scans = [_ScanSummary(t, 181, 40, 5) for t in stamps]
+    assert probe.judge(window).failures == (
+        "only 22% of ranges valid (at least 50%: blocked or dirty window, or nothing in range?)",
+        "30 ranges outside the device's 0…32.767 m",
+        "scans of 181 values, expected 361 (180°/0.5°)",
     )
