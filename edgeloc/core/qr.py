@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -426,6 +426,8 @@ def _fit_inverse_homography(
         resid = np.where(vert[:, 0], q[:, 0], q[:, 1]) / q[:, 2] - value
         scale = max(1.4826 * median_of(np.abs(resid)), 0.02)
         u = resid / (4.685 * scale)
+        if w is None and float(np.abs(u).max()) < 1.0:
+            break  # no outlier edge: the reweighted pass would change next to nothing
         w = np.maximum(1.0 - u * u, 0.0) ** 2 / (q[:, 2] * q[:, 2])
     inl = np.abs(u) < 1.0
     if int(np.count_nonzero(inl)) < 20:
@@ -437,7 +439,7 @@ def _fit_inverse_homography(
 # --------------------------------------------------------------------------- detect
 
 
-def _as_grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+def _as_grey(image: NDArray[np.uint8], order: str = "bgr") -> NDArray[np.uint8]:
     if image.dtype != np.uint8:
         raise ValueError(f"expected a uint8 image, got {image.dtype}")
     if image.ndim == 2:
@@ -445,10 +447,26 @@ def _as_grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
     import cv2
 
     if image.ndim == 3 and image.shape[2] == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        code = cv2.COLOR_BGR2GRAY if order == "bgr" else cv2.COLOR_RGB2GRAY
+        return cv2.cvtColor(image, code)
     if image.ndim == 3 and image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+        code = cv2.COLOR_BGRA2GRAY if order == "bgr" else cv2.COLOR_RGBA2GRAY
+        return cv2.cvtColor(image, code)
     raise ValueError(f"expected a grey or BGR image, got shape {image.shape}")
+
+
+def _shifted(d: Detection, offset: NDArray[np.float64]) -> Detection:
+    """A detection made on a crop, moved back into full-frame pixels."""
+    return replace(d, corners=d.corners + offset, decoder_corners=d.decoder_corners + offset)
+
+
+def _seen(dets: list[Detection], text: str, corners: NDArray[np.float64]) -> bool:
+    c = corners.mean(axis=0)
+    side = float(np.abs(corners[0] - corners[2]).max())
+    return any(
+        d.payload == text and float(np.abs(d.corners.mean(axis=0) - c).max()) < 0.5 * side
+        for d in dets
+    )
 
 
 def _decode_any_size(grey: NDArray[np.uint8], decode) -> list[Decoded]:
@@ -566,32 +584,48 @@ class Tracker:
     def tracks(self) -> list[tuple[str, NDArray[np.float64]]]:
         return [(t.payload, t.corners.copy()) for t in self._tracks]
 
-    def update(self, image: NDArray[np.uint8]) -> list[Detection]:
-        grey = _as_grey(image)
-        h, w = grey.shape
-        raw: list[Decoded] = []
+    def update(self, image: NDArray[np.uint8], order: str = "bgr") -> list[Detection]:
+        """Codes in this frame: grey, or colour in ``order`` ("bgr" or "rgb").
+
+        A colour frame is converted to grey only where it is looked at: the tracking
+        crops, and the whole frame only on the frames that scan it.
+        """
+        h, w = image.shape[:2]
+        dets: list[Detection] = []
         lost = False
+        known = {t.payload: t.mirrored for t in self._tracks}
         for t in self._tracks:
-            got = self._decode_roi(grey, t.corners, w, h)
-            self.roi_decodes += 1
-            if not any(d[0] == t.payload for d in got):
+            box = self._roi(t.corners, w, h)
+            if box is None:
                 lost = True
-            raw.extend(got)
+                continue
+            x0, y0, x1, y1 = box
+            crop = _as_grey(np.ascontiguousarray(image[y0:y1, x0:x1]), order)
+            found = self._decode(crop)
+            if not found and self.roi_fallback is not None:
+                found = self._decode(self.roi_fallback(crop))
+            self.roi_decodes += 1
+            if not any(d[0] == t.payload for d in found):
+                lost = True
+            offset = np.array([x0, y0], dtype=np.float64)
+            for text, c, n in found:
+                if not _seen(dets, text, c + offset):  # overlapping crops
+                    d = make_detection(crop, text, c, n, self.refine, known.get(text))
+                    dets.append(_shifted(d, offset))
         self._frames_since_full += 1
         if lost or not self._tracks or self._frames_since_full >= self.full_frame_every:
-            raw.extend(_decode_any_size(grey, self._decode))
+            grey = _as_grey(image, order)
             self._frames_since_full = 0
             self.full_frames += 1
-        known = {t.payload: t.mirrored for t in self._tracks}
-        dets = [
-            make_detection(grey, t, c, n, self.refine, known.get(t)) for t, c, n in _unique_raw(raw)
-        ]
+            for text, c, n in _decode_any_size(grey, self._decode):
+                if not _seen(dets, text, c):
+                    dets.append(make_detection(grey, text, c, n, self.refine, known.get(text)))
         self._update_tracks(dets)
         return dets
 
-    def _decode_roi(
-        self, grey: NDArray[np.uint8], corners: NDArray[np.float64], w: int, h: int
-    ) -> list[Decoded]:
+    def _roi(
+        self, corners: NDArray[np.float64], w: int, h: int
+    ) -> tuple[int, int, int, int] | None:
         side = float(np.abs(corners[0] - corners[2]).max())  # ~ the side, any rotation
         pad = self.margin * side + self.slack_px
         lo = np.floor(corners.min(axis=0) - pad).astype(int)
@@ -599,13 +633,8 @@ class Tracker:
         x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
         x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
         if x1 - x0 < 21 or y1 - y0 < 21:
-            return []
-        crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
-        offset = np.array([x0, y0], dtype=np.float64)
-        found = self._decode(crop)
-        if not found and self.roi_fallback is not None:
-            found = self._decode(self.roi_fallback(crop))
-        return [(t, c + offset, n) for t, c, n in found]
+            return None
+        return x0, y0, x1, y1
 
     def add(self, dets: list[Detection]) -> None:
         """Start tracking codes found by other means (e.g. a full-frame fallback)."""

@@ -258,27 +258,30 @@ class VisionPipeline:
 
     def detect(self, rgb: NDArray[np.uint8]) -> list[qr.Detection]:
         """Stage 1: the codes in an RGB (R, G, B) or grey frame."""
-        grey = to_grey(rgb, "rgb")
         p = self.params
-        if p.mode == "paper":
-            binary = adaptive_threshold(grey, p.threshold_window, p.threshold_offset)
-            return [
-                qr.make_detection(grey, t, c, n, refine=False) for t, c, n in self._decode(binary)
-            ]
-        if p.downscale > 1:
-            return self._detect_downscaled(grey)
-        dets = (
-            self._tracker.update(grey)
-            if self._tracker
-            else qr.detect(grey, refine=p.refine_corners)
-        )
-        if not dets and p.light_fallback and self.light_in_view(grey):
-            dets = [
-                qr.make_detection(grey, t, c, n, refine=p.refine_corners)
-                for t, c, n in self._decode(self._threshold(grey))
-            ]
-            if self._tracker is not None:
-                self._tracker.add(dets)
+        if self._tracker is not None and p.downscale == 1:
+            dets = self._tracker.update(rgb, "rgb")  # converts only what it looks at
+            grey = None
+        else:
+            grey = to_grey(rgb, "rgb")
+            if p.mode == "paper":
+                binary = adaptive_threshold(grey, p.threshold_window, p.threshold_offset)
+                return [
+                    qr.make_detection(grey, t, c, n, refine=False)
+                    for t, c, n in self._decode(binary)
+                ]
+            if p.downscale > 1:
+                return self._detect_downscaled(grey)
+            dets = qr.detect(grey, refine=p.refine_corners)
+        if not dets and p.light_fallback:
+            grey = to_grey(rgb, "rgb") if grey is None else grey
+            if self.light_in_view(grey):
+                dets = [
+                    qr.make_detection(grey, t, c, n, refine=p.refine_corners)
+                    for t, c, n in self._decode(self._threshold(grey))
+                ]
+                if self._tracker is not None:
+                    self._tracker.add(dets)
         return dets
 
     def _detect_downscaled(self, grey: NDArray[np.uint8]) -> list[qr.Detection]:
