@@ -192,12 +192,11 @@ def test_update_thresholds_gate_the_filter():
     amcl.reset(pose, np.diag([0.01, 0.01, 0.001]))
     scan = [scan_at(grid, pose)]
     assert amcl.update(pose, scan)  # first update is forced
-    assert not amcl.update(pose + np.array([0.1, 0, 0]), scan)  # below update_min_d (0.25 m)
-    assert amcl.update(
-        pose + np.array([0, 0, math.radians(12)]), scan
-    )  # above update_min_a (11.46°)
+    assert not amcl.update(pose + np.array([0.1, 0, 0]), scan)  # below update_min_d (0.15 m)
+    assert not amcl.update(pose + np.array([0, 0, math.radians(4)]), scan)  # below 5°
+    assert amcl.update(pose + np.array([0, 0, math.radians(6)]), scan)  # above update_min_a
     amcl.request_update()
-    assert amcl.update(pose + np.array([0, 0, math.radians(12)]), scan)
+    assert amcl.update(pose + np.array([0, 0, math.radians(6)]), scan)
     assert amcl.stats.updates == 3
 
 

@@ -18,6 +18,7 @@ from edgeloc.core.geometry import se2_compose
 from edgeloc.core.kalman import KalmanParams
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.sensor_model import RangeScan
+from edgeloc.runtime.replay import recovery_distance
 
 sim_world = pytest.importorskip("edgeloc.sim.world")
 from edgeloc.sim.floorplan import rasterize  # noqa: E402
@@ -128,10 +129,10 @@ def test_recovers_from_a_kidnapping_by_augmented_mcl(world, grid):
     err = _error(est, truth)
     k = 100  # the kidnap, 10 s in
     assert err[k + 1] > 2.0  # the belief really moved
-    back = k + int(np.flatnonzero(err[k:] < 0.3)[0])
-    driven = np.hypot(*np.diff(truth[k : back + 1, :2], axis=0).T).sum()
-    assert driven <= 20.0
-    assert err[back + 50 :].mean() < 0.1  # and stays recovered
+    # Metres driven from the kidnapping until the error stays below 0.3 m for good.
+    driven = recovery_distance(est, truth, since=k, lost_m=0.3)
+    assert driven <= 20.0, driven
+    assert err[-100:].mean() < 0.1
 
 
 def test_one_landmark_fix_recovers_at_once_under_gated(world, grid):

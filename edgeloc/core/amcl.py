@@ -56,10 +56,17 @@ class AmclParams:
     kld_bin_xy: float = key(0.5, "KLD histogram bin size in x and y", unit="m", minimum=0.01)
     kld_bin_yaw: float = key(10.0, "KLD histogram bin size in yaw", unit="deg", minimum=0.1)
     update_min_d: float = key(
-        0.25, "translation that triggers a filter update", unit="m", minimum=0.0
+        0.15,
+        "translation that triggers a filter update (Nav2: 0.25; shorter keeps the error the "
+        "odometry adds between updates small, and updates cost about 1 ms)",
+        unit="m",
+        minimum=0.0,
     )
     update_min_a: float = key(
-        11.46, "rotation that triggers a filter update (Nav2: 0.2 rad)", unit="deg", minimum=0.0
+        5.0,
+        "rotation that triggers a filter update (Nav2: 0.2 rad = 11.5°)",
+        unit="deg",
+        minimum=0.0,
     )
     resample_interval: int = key(1, "filter updates between resamplings", minimum=1)
     recovery_alpha_slow: float = key(
