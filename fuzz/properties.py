@@ -57,7 +57,7 @@ class KnownDefect:
     """A reported bug: ``error`` raised from ``function`` in ``module`` (innermost frame)."""
 
     name: str
-    error: type[BaseException]
+    error: type[BaseException] | str  # a class, or "module.name" for an optional import
     module: str  # path suffix of the edgeloc (or stdlib) file the exception comes from
     function: str
     regression: str  # the xfail test in tests/test_fuzz_regressions.py that pins it
@@ -91,6 +91,13 @@ KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
         "edgeloc/core/map.py",
         "",
         "test_map_yaml_huge_integer_is_a_map_error",
+    ),
+    KnownDefect(  # cv2.imdecode asserts on an empty buffer
+        "map-empty-image",
+        "cv2.error",
+        "edgeloc/core/map.py",
+        "decode_image",
+        "test_map_empty_image_file_is_a_map_error",
     ),
     KnownDefect(  # load_map reads the YAML with read_text and catches only OSError
         "map-yaml-not-utf8",
@@ -133,8 +140,12 @@ def known_defect(exc: BaseException) -> KnownDefect | None:
     frames = traceback.extract_tb(exc.__traceback__)
     if not frames:
         return None
+    qualified = f"{type(exc).__module__}.{type(exc).__qualname__}"
     for defect in KNOWN_DEFECTS:
-        if not isinstance(exc, defect.error):
+        if isinstance(defect.error, str):
+            if defect.error != qualified:
+                continue
+        elif not isinstance(exc, defect.error):
             continue
         for frame in reversed(frames):  # innermost first
             path = frame.filename.replace(os.sep, "/")
