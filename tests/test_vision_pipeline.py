@@ -326,3 +326,12 @@ def test_detect_command_on_a_simulator_render(tmp_path, capsys, normal_shots):
     assert main(["detect", str(blank)]) == 1
     assert "no QR code found" in capsys.readouterr().out
     assert main(["detect", str(tmp_path / "missing.png")]) != 0
+
+
+def test_downscaled_decoding_works_close_up_and_keeps_full_resolution_corners():
+    t = camera_pose_looking_up(1.0, yaw=0.3)
+    f = render([PlacedCode(payload_at(1.0, 2.0), t)], seed=4)
+    dets = pipeline(tracker=False, downscale=2).detect(f.rgb)
+    assert [d.payload for d in dets] == [payload_at(1.0, 2.0)]
+    assert dets[0].refined
+    assert np.abs(dets[0].corners - f.corners[0]).max() < 0.3

@@ -5,11 +5,13 @@
 OpenCV/ROS camera convention) of the symbol's outer corners, in the code's own order
 TL, TR, BR, BL as set by its finder patterns.
 
-Decoder: zxing-cpp with ``formats=QRCode`` and ``try_invert=False`` (the defaults are
-several times slower at the same rate), ``try_downscale=False`` (measured: same rate on
-640x480 ceiling frames, about 25 % faster; big images such as a 300 dpi sheet are
-shrunk by us before decoding). OpenCV's ``QRCodeDetector`` is used only if zxing-cpp is
-not installed.
+Decoder: zxing-cpp with ``formats=QRCode``, ``try_invert=False`` and
+``try_downscale=False``. Measured on simulator frames at 1.7-2.0 m (``python
+tests/fakes/synthetic_codes.py rates``): the same 98 % decode rate as zxing's defaults
+(12.5 ms per frame) and as ``try_downscale=True`` (0.9 ms), at 0.56 ms. Images larger
+than 1280 px, such as a 300 dpi sheet, are shrunk by us before decoding. OpenCV's
+``QRCodeDetector`` (3 % at these ranges, 20 ms) is used only if zxing-cpp is not
+installed.
 
 Corners: zxing's corners are integers in pixel-edge coordinates, and its fourth (BR)
 corner is extrapolated, since version-1 codes have no pattern there. We refine all four by

@@ -10,10 +10,25 @@ that exist.
 The comparison is done in integers: ``g/255 > s/(n*255) + 0.008`` is
 ``25*g*n > 25*s + 51*n`` because 0.008 * 255 = 51/25, so the result is bit-exact.
 
-What we measured (see ``edgeloc.core.vision_bench`` and the issue note): thresholding
-before zxing-cpp lowers its decode rate, so the default pipeline does not binarise; the
-thresholded image is the input of the paper's mode (``vision.mode = "paper"``) and of the
-optional harsh-light retry.
+What we measured on simulator frames at 1.7-2.0 m (``python tests/fakes/synthetic_codes.py
+rates``, 60 frames per condition, zxing-cpp):
+
+    ======================================  ============  ==================
+    decoder input                           normal light  lamp in view
+    ======================================  ============  ==================
+    grey (ours)                             98 %          88 %
+    paper threshold, full frame             88 %          58 %
+    grey, threshold only if nothing found   98 %          98 %
+    2x downscaled grey / threshold          38 % / 13 %   0 % / 0 %
+    ======================================  ============  ==================
+
+So the default pipeline decodes the grey image. The threshold is the harsh-light
+fallback: it retries a lost track's crop, and the whole frame when nothing decoded and a
+lamp is in view. It is also the input of the paper's mode (``vision.mode = "paper"``).
+The downscaled variant halves the module size. That is fatal at ceiling range (2.6 px
+modules become 1.3 px), so it is not used as a candidate search: zxing's full-frame
+scan (0.5 ms) already costs less than the downscaled threshold plus the crops it would
+pick.
 """
 
 from __future__ import annotations
@@ -29,9 +44,6 @@ PAPER_OFFSET = 0.008
 
 WHITE = np.uint8(255)
 BLACK = np.uint8(0)
-
-# BT.601 luma weights: grey = 0.299 R + 0.587 G + 0.114 B.
-_LUMA_RGB = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
 def to_grey(image: NDArray[np.uint8], order: str = "rgb") -> NDArray[np.uint8]:
@@ -166,8 +178,3 @@ def adaptive_threshold_naive(
     p, q = _offset_ratio(offset)
     white = q * grey.astype(np.int32) * counts > q * sums + p * counts
     return np.where(white, WHITE, BLACK)
-
-
-def luma_weights() -> NDArray[np.float32]:
-    """The R, G, B weights of the grey conversion (for documentation and tests)."""
-    return _LUMA_RGB.copy()
