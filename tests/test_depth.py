@@ -116,3 +116,19 @@ def test_disparity_model_round_trip_is_unchanged():
     m = DisparityModel()
     raw = np.arange(400, 1000, dtype=np.uint16)
     np.testing.assert_array_equal(m.to_raw(m.to_metres(raw)), raw)
+
+
+def test_registration_keeps_the_nearest_reading_per_pixel():
+    # a near box in front of a far wall: the box must win where both land
+    z = np.full((480, 640), 3.0, dtype=np.float32)
+    z[200:260, 300:360] = 1.0
+    raw = CAM.disparity.to_raw(z)
+    reg = register_to_rgb(raw, CAM)
+    # the box shifts by the parallax fx*b/z (13 px at 1 m, 4 px at 3 m); its middle is near
+    assert reg[230, 320] == pytest.approx(CAM.depth_metres(raw)[230, 320], abs=0.01)
+    vals = reg[np.isfinite(reg)]
+    assert set(np.round(np.unique(vals), 1)) <= {1.0, 3.0}
+    row = reg[230]
+    near = np.nonzero(np.abs(row - 1.0) < 0.05)[0]
+    inside = row[near.min() : near.max() + 1]
+    assert np.all(np.isnan(inside) | (np.abs(inside - 1.0) < 0.05))  # no far value shows through

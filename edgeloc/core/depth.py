@@ -291,9 +291,12 @@ def register_to_rgb(
     ok = (iu >= 0) & (iu < out.shape[1]) & (iv >= 0) & (iv < out.shape[0])
     flat = iv[ok] * out.shape[1] + iu[ok]
     z = pts[ok, 2].astype(np.float32)
-    # z-buffer: write far-to-near so the nearest reading of each pixel is written last.
-    order = np.argsort(-z, kind="stable")
-    out.ravel()[flat[order]] = z[order]
+    # z-buffer: sort by pixel, then by range, and keep the nearest reading of each pixel
+    order = np.lexsort((z, flat))
+    flat, z = flat[order], z[order]
+    first = np.ones(len(flat), dtype=bool)
+    first[1:] = flat[1:] != flat[:-1]
+    out.ravel()[flat[first]] = z[first]
     return out
 
 
