@@ -196,7 +196,7 @@ class Loop:
 
     # ------------------------------------------------------------------ status and safety
 
-    def _devices(self) -> dict[str, Supervised]:
+    def devices(self) -> dict[str, Supervised]:
         out = {d.name: d for d in self.lasers}
         if self.base is not None:
             out[self.base.name] = self.base
@@ -205,7 +205,7 @@ class Loop:
         return out
 
     def _status(self, now: float) -> dict[str, Any]:
-        devices = self._devices()
+        devices = self.devices()
         missing = sorted(n for n, d in devices.items() if d.health.state is not DeviceState.UP)
         laser_up = any(d.health.state is DeviceState.UP for d in self.lasers)
         # Until the first correction, the start (with its initial pose) counts as one, so a
@@ -288,7 +288,7 @@ class Loop:
         if self.store is not None and self.record.get("localized"):
             pose, cov = self.stack.pose()
             self.store.save((pose[0], pose[1], pose[2]), cov, self.clock.now())
-        for device in self._devices().values():
+        for device in self.devices().values():
             device.close()
         for sink in self.sinks:
             sink.close()

@@ -108,7 +108,7 @@ class Supervised:
             self.health.messages += len(messages)
             self.health.last_message_time = now
             if self.health.state is not DeviceState.UP:
-                log.info("%s: receiving", self.name)
+                (log.info if self.health.failures else log.debug)("%s: receiving", self.name)
             self.health.state = DeviceState.UP
             self._delay = self.backoff_initial_s
         else:
@@ -161,7 +161,7 @@ class Supervised:
         self.driver = result
         self._opened_at = now
         self.health.state = DeviceState.UP if self.health.messages else DeviceState.OPENING
-        log.info("%s: open", self.name)
+        log.debug("%s: open", self.name)
 
     def _fail(self, now: float, exc: BaseException) -> None:
         self.health.failures += 1

@@ -98,4 +98,30 @@ class LandmarkSettings:
             raise Invalid("require_signed", "needs site_key_file to verify the codes")
 
 
-SECTIONS = (LoopSettings, StateSettings, OutputSettings, LandmarkSettings)
+@section("start", "How the service starts: initial belief and readiness")
+@dataclass(frozen=True)
+class StartSettings:
+    initial_pose: tuple[float, ...] = key(
+        (),
+        "x, y, yaw to start from; empty = the saved pose, or global localization without one",
+        unit="m, m, deg",
+    )
+    initial_sigma: tuple[float, float, float] = key(
+        (0.25, 0.25, 10.0), "std dev around initial_pose", unit="m, m, deg", minimum=0.0
+    )
+    ready_timeout_s: float = key(
+        20.0,
+        "report READY to systemd after all devices are up, or after this long (degraded)",
+        unit="s",
+        minimum=0.0,
+    )
+
+    def check(self) -> None:
+        if self.initial_pose and len(self.initial_pose) != 3:
+            raise Invalid(
+                "initial_pose",
+                f"expected x, y, yaw or nothing, got {len(self.initial_pose)} values",
+            )
+
+
+SECTIONS = (LoopSettings, StateSettings, OutputSettings, LandmarkSettings, StartSettings)

@@ -1,0 +1,280 @@
+"""``edgeloc bench``: CPU per stage on one core, memory and start-up, each beside a baseline
+measured in the same run.
+
+Budgets are for an Atom: one Atom core is taken as about 6x slower than one core of the
+machine the bench runs on, so "≤ 8 % of one core here" means about half an Atom core.
+The bench pins itself to one CPU (``sched_setaffinity``) and tells OpenCV to use one
+thread, so the figures are one-core figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+ATOM_SLOWDOWN = 6.0
+BUDGETS = {
+    "loop_cpu_share": 0.08,  # of one core here, at 10 Hz lasers + 30 Hz camera
+    "rss_mb": 150.0,
+    "startup_to_first_pose_s": 2.0,
+    "vision_no_code_ms": 1.0,
+    "vision_one_code_ms": 2.0,
+    "amcl_update_ms": 1.0,
+}
+
+
+def pin_to_one_core() -> int | None:
+    try:
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError):
+        return None
+    import cv2
+
+    cv2.setNumThreads(1)
+    return cpu
+
+
+def _frames(cfg: Any, n: int = 20) -> tuple[list[Any], list[Any]]:
+    """Consecutive simulator frames of a robot creeping under a landmark, and of bare ceiling."""
+    from edgeloc.runtime.commands.sim import pose_under_landmark
+    from edgeloc.runtime.factory import sensor_mounts, sim_camera_model
+    from edgeloc.sim.scenario import Scenario
+    from edgeloc.sim.world import load_world
+
+    world = load_world(cfg.sim.world)
+    mounts = sensor_mounts(cfg)
+    x, y, yaw = pose_under_landmark(world, 3, mounts)
+    with_code, without = [], []
+    for i in range(n):
+        for poses, out in (
+            ((x + 0.01 * i, y, yaw), with_code),
+            ((world.start[0] + 0.01 * i, world.start[1], world.start[2]), without),
+        ):
+            sc = Scenario(
+                world, seed=i, mounts=mounts, start=poses, autopilot=False, lasers={},
+                camera_model=sim_camera_model(cfg),
+            )  # fmt: skip
+            frame = sc.camera_frame()
+            out.append((frame.rgb, frame.depth_raw))
+            if out is without and frame.info.codes:
+                raise RuntimeError("bench: the no-code pose sees a landmark")
+    return with_code, without
+
+
+def vision_figures(cfg: Any, clock: Callable[[], float]) -> dict[str, float]:
+    from edgeloc.core.depth import CameraModel
+    from edgeloc.core.vision_bench import run_all
+    from edgeloc.runtime.factory import T_base_camera
+
+    with_code, without = _frames(cfg)
+    return run_all(
+        with_code, without, clock, CameraModel.from_settings(cfg.camera), T_base_camera(cfg)
+    )
+
+
+def amcl_figures() -> dict[str, float]:
+    from edgeloc.core.amcl_bench import run_benchmark
+
+    r = run_benchmark(particles=500, updates=200)
+    return {
+        "amcl_update_ms": r.ms_per_update,
+        "amcl_particles": r.particles,
+        "amcl_lasers": r.lasers,
+        "amcl_beams_per_laser": r.beams_per_laser,
+        "amcl_particles_after_convergence": r.particles_after_convergence,
+    }
+
+
+def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
+    """The loop's own CPU per simulated second (simulator and rendering excluded), with the
+    camera rendering every frame at 30 Hz and both lasers at their device rates."""
+    from edgeloc.runtime.simjob import SimOptions, build
+
+    run = build(cfg, SimOptions(fusion="gated", camera="always"))
+    t0 = time.process_time()
+    sim0 = run.clock.sim_cpu_s
+    while run.scenario.now < sim_seconds and not run.scenario.route_done:
+        run.loop.tick()
+        run.loop.rate.wait()
+    total = time.process_time() - t0
+    sim_cpu = run.clock.sim_cpu_s - sim0
+    loop_cpu = total - sim_cpu
+    summary = run.loop.summary()
+    run.loop.close()
+    return {
+        "loop_cpu_share": loop_cpu / run.scenario.now,
+        "loop_sim_seconds": run.scenario.now,
+        "loop_camera_frames": summary["camera_frames"],
+        "loop_ticks": summary["ticks"],
+        "loop_overruns": summary["overruns"],
+        "sim_cpu_per_sim_s": sim_cpu / run.scenario.now,
+        **{f"stage_{k}_mean_ms": v["mean_ms"] for k, v in summary["stages"].items()},
+    }
+
+
+_CHILD = r"""
+import json, resource, sys, time
+t0 = time.monotonic()
+from edgeloc.runtime import config
+from edgeloc.runtime.simjob import SimOptions, build
+cfg = config.load(None)
+run = build(cfg, SimOptions(fusion="gated", camera="always"))
+record = run.loop.tick()
+first = time.monotonic() - t0
+while run.scenario.now < float(sys.argv[1]):
+    run.loop.tick(); run.loop.rate.wait()
+run.loop.close()
+print(json.dumps({"first_pose_s": first,
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+_BASELINE = r"""
+import json, resource, time
+t0 = time.monotonic()
+import numpy, cv2
+print(json.dumps({"import_s": time.monotonic() - t0,
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def process_figures(sim_seconds: float = 20.0) -> dict[str, float]:
+    """Start-up to the first pose and peak RSS of a fresh process running the loop in the
+    simulator (the renderer and world included, so an upper bound for the robot), beside a
+    bare ``import numpy, cv2`` process."""
+
+    def child(code: str, *args: str) -> tuple[dict[str, float], float]:
+        t0 = time.monotonic()
+        out = subprocess.run(
+            [sys.executable, "-c", code, *args], capture_output=True, text=True, check=True
+        )
+        return json.loads(out.stdout.strip().splitlines()[-1]), time.monotonic() - t0
+
+    base, base_wall = child(_BASELINE)
+    run, _ = child(_CHILD, str(sim_seconds))
+    interpreter = base_wall - base["import_s"]  # python start-up, outside the child's clock
+    return {
+        "startup_to_first_pose_s": run["first_pose_s"] + interpreter,
+        "rss_mb": run["rss_mb"],
+        "baseline_import_numpy_cv2_s": base["import_s"] + interpreter,
+        "baseline_rss_numpy_cv2_mb": base["rss_mb"],
+    }
+
+
+def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
+    cpu = pin_to_one_core()
+    clock = time.process_time
+    out: dict[str, Any] = {"pinned_cpu": cpu, "atom_slowdown_assumed": ATOM_SLOWDOWN}
+    out.update(vision_figures(cfg, clock))
+    out.update(amcl_figures())
+    out.update(loop_figures(cfg, 20.0 if quick else 60.0))
+    out.update(process_figures(10.0 if quick else 20.0))
+    out.update(_driver_figures())
+    out["budgets"] = BUDGETS
+    return out
+
+
+def _driver_figures() -> dict[str, float]:
+    from edgeloc.drivers.atrv_base import bench_decode as base_decode
+    from edgeloc.drivers.bench_sick import bench_decode as sick_decode
+    from edgeloc.drivers.hokuyo_urg import bench_decode as urg_decode
+
+    return {
+        "decode_sick_us": float(sick_decode()),
+        "decode_urg_us": float(urg_decode()),
+        "decode_rflex_us": float(base_decode()),
+    }
+
+
+def table(r: dict[str, Any]) -> str:
+    rows = [
+        (
+            "threshold, integral image (ms)",
+            r["threshold_ms"],
+            "naive window mean",
+            r["threshold_naive_ms"],
+        ),
+        (
+            "threshold, downscaled x2 (ms)",
+            r["threshold_downscaled_ms"],
+            "full size",
+            r["threshold_ms"],
+        ),
+        ("detect, code in view (ms)", r["detect_code_ms"], "OpenCV QR", r["opencv_qr_code_ms"]),
+        ("detect, no code (ms)", r["detect_no_code_ms"], "OpenCV QR", r["opencv_qr_no_code_ms"]),
+        ("vision, no code (ms)", r["no_code_ms"], "paper pipeline", r["paper_no_code_ms"]),
+        (
+            "image -> robot pose, tracking (ms)",
+            r["one_code_tracking_ms"],
+            "paper pipeline",
+            r["paper_one_code_ms"],
+        ),
+        (
+            "image -> robot pose, full frame (ms)",
+            r["one_code_full_frame_ms"],
+            "paper pipeline",
+            r["paper_one_code_ms"],
+        ),
+        ("AMCL update, 500 p, 2x60 beams (ms)", r["amcl_update_ms"], "", math.nan),
+        ("whole loop, share of one core", r["loop_cpu_share"], "", math.nan),
+        (
+            "peak RSS incl. simulator (MB)",
+            r["rss_mb"],
+            "python+numpy+cv2",
+            r["baseline_rss_numpy_cv2_mb"],
+        ),
+        (
+            "start-up to first pose (s)",
+            r["startup_to_first_pose_s"],
+            "import numpy+cv2",
+            r["baseline_import_numpy_cv2_s"],
+        ),
+        ("SICK scan decode (us)", r["decode_sick_us"], "", math.nan),
+        ("URG scan decode (us)", r["decode_urg_us"], "", math.nan),
+        ("rFLEX packet decode (us)", r["decode_rflex_us"], "", math.nan),
+    ]
+    lines = [f"{'figure':<38} {'ours':>9}  {'baseline':<18} {'value':>9} {'ratio':>7}"]
+    for name, ours, base_name, base in rows:
+        ratio = f"{base / ours:7.1f}x" if base_name and ours > 0 else ""
+        base_text = f"{base:9.3f}" if base_name else ""
+        lines.append(f"{name:<38} {ours:9.3f}  {base_name:<18} {base_text} {ratio}")
+    b = BUDGETS
+    share = r["loop_cpu_share"]
+    lines += [
+        "",
+        f"budgets (one Atom core assumed {ATOM_SLOWDOWN:g}x slower than one core here):",
+        f"  whole loop {share * 100:.1f} % of one core (budget "
+        f"{b['loop_cpu_share'] * 100:.0f} %) = {share * ATOM_SLOWDOWN * 100:.0f} % of an Atom core",
+        f"  RSS {r['rss_mb']:.0f} MB (budget {b['rss_mb']:.0f}), start-up "
+        f"{r['startup_to_first_pose_s']:.2f} s (budget {b['startup_to_first_pose_s']:.0f} s)",
+        f"  vision {r['no_code_ms']:.2f} ms no code (budget {b['vision_no_code_ms']}),"
+        f" {r['one_code_tracking_ms']:.2f} ms one code (budget {b['vision_one_code_ms']}),"
+        f" AMCL {r['amcl_update_ms']:.2f} ms (budget {b['amcl_update_ms']})",
+        f"  KLD: {r['amcl_particles_after_convergence']} particles when converged "
+        "(min 100, max 2000)",
+    ]
+    return "\n".join(lines)
+
+
+def within_budget(r: dict[str, Any]) -> dict[str, bool]:
+    measured = {
+        "loop_cpu_share": r["loop_cpu_share"],
+        "rss_mb": r["rss_mb"],
+        "startup_to_first_pose_s": r["startup_to_first_pose_s"],
+        "vision_no_code_ms": r["no_code_ms"],
+        "vision_one_code_ms": r["one_code_tracking_ms"],
+        "amcl_update_ms": r["amcl_update_ms"],
+    }
+    return {k: v <= BUDGETS[k] for k, v in measured.items()}
+
+
+def _json_safe(r: dict[str, Any]) -> dict[str, Any]:
+    return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in r.items()}

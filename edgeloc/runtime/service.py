@@ -1,0 +1,165 @@
+"""``edgeloc run``: the service on the robot, with real devices from the configuration.
+
+Start-up: load the map, restore the last pose (or take ``[start] initial_pose``, or
+localize globally), open every enabled device in the background, run the loop, and tell
+systemd ``READY=1`` once every device is up (or after ``ready_timeout_s``, degraded, saying
+which device is missing). SIGTERM/SIGINT: ``STOPPING=1``, stop and brake the base, save
+the pose, close everything, exit 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeloc.runtime.clock import Clock, MonotonicClock
+from edgeloc.runtime.config import Config
+
+log = logging.getLogger(__name__)
+
+
+def state_directory(cfg: Config) -> Path:
+    if cfg.state.directory:
+        return Path(cfg.state.directory)
+    return Path(os.environ.get("STATE_DIRECTORY", "state").split(":")[0])
+
+
+def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
+    """Everything ``edgeloc run`` needs, assembled and not yet running."""
+    from edgeloc.core.amcl import AmclParams
+    from edgeloc.runtime.devices import BaseControl, openers
+    from edgeloc.runtime.factory import make_fusion, make_vision
+    from edgeloc.runtime.localizer import LocalizationStack
+    from edgeloc.runtime.loop import Loop
+    from edgeloc.runtime.outputs import ZenohSink, parse_target
+    from edgeloc.runtime.pose_store import PoseStore
+    from edgeloc.runtime.replay import load_map
+    from edgeloc.runtime.supervisor import Supervised
+    from edgeloc.sim.emulators.urlhandler import register_url_handlers
+
+    register_url_handlers()  # so lms200://, urg04lx://, rflex:// ports reach the emulators
+    grid = load_map(cfg.map.yaml)
+    map_id = _map_identity(cfg.map.yaml)
+    rng = np.random.default_rng(cfg.loop.seed)
+    fusion = make_fusion(cfg, None, rng)
+    stack = LocalizationStack(grid, cfg.get(AmclParams), rng, fusion=fusion)
+    store = PoseStore(
+        state_directory(cfg),
+        map_id,
+        min_interval_s=cfg.state.save_interval_s,
+        min_move_m=cfg.state.save_min_move_m,
+        min_turn_rad=math.radians(cfg.state.save_min_turn_deg),
+    )
+    _initial_belief(cfg, stack, store)
+
+    def supervised(name: str, opener: Any) -> Supervised:
+        return Supervised(
+            name,
+            opener,
+            clock,
+            stale_after_s=cfg.loop.device_stale_s,
+            backoff_initial_s=cfg.loop.reconnect_initial_s,
+            backoff_max_s=cfg.loop.reconnect_max_s,
+        )
+
+    devices = {n: supervised(n, o) for n, o in openers(cfg, clock.now).items()}
+    lasers = [devices[n] for n in ("sick", "urg") if n in devices]
+    camera = devices.get("camera")
+    base = devices.get("base")
+    sinks = [parse_target(t) for t in cfg.output.targets]
+    if cfg.output.zenoh:
+        key = f"{cfg.output.zenoh_key_prefix}/{cfg.output.robot_id}/pose"
+        sinks.append(ZenohSink(key, connect=cfg.output.zenoh_connect))
+    return Loop(
+        clock,
+        stack,
+        cfg.loop,
+        base=base,
+        base_control=BaseControl(base) if base is not None else None,
+        lasers=lasers,
+        camera=camera,
+        vision=make_vision(cfg) if camera is not None and fusion is not None else None,
+        sinks=sinks,
+        notifier=notifier,
+        store=store,
+    )
+
+
+def _map_identity(yaml_path: str) -> str:
+    from edgeloc.core.map import parse_map_yaml
+    from edgeloc.runtime.pose_store import files_sha256
+
+    p = Path(yaml_path)
+    meta = parse_map_yaml(p.read_text(encoding="utf-8"), str(p))
+    image = Path(meta.image) if Path(meta.image).is_absolute() else p.parent / meta.image
+    return files_sha256(p, image)
+
+
+def _initial_belief(cfg: Config, stack: Any, store: Any) -> None:
+    start = cfg.start
+    if start.initial_pose:
+        x, y, yaw = start.initial_pose
+        sx, sy, syaw = start.initial_sigma
+        cov = np.diag([sx**2, sy**2, math.radians(syaw) ** 2])
+        stack.set_pose((x, y, math.radians(yaw)), cov)
+        log.info("starting at the configured pose (%.2f, %.2f, %.0f°)", x, y, yaw)
+        return
+    saved = store.load()
+    if saved is not None:
+        cov = saved.inflated(
+            cfg.state.restore_sigma_xy, math.radians(cfg.state.restore_sigma_yaw_deg)
+        )
+        stack.set_pose((saved.x, saved.y, saved.yaw), cov)
+        log.info(
+            "restored the saved pose (%.2f, %.2f, %.0f°)", saved.x, saved.y, math.degrees(saved.yaw)
+        )
+        return
+    log.info("no saved pose: global localization")
+    stack.global_localization()
+
+
+def run_service(
+    cfg: Config, *, clock: Clock | None = None, stop: threading.Event | None = None
+) -> int:
+    from edgeloc.runtime.notify import Notifier
+
+    clock = clock or MonotonicClock()
+    stop = stop or threading.Event()
+    notifier = Notifier()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        log.info("received %s: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    loop = build_service(cfg, clock, notifier)
+    ready = False
+    started = clock.now()
+    try:
+        while not stop.is_set():
+            loop.tick()
+            if not ready:
+                missing = [n for n, d in loop.devices().items() if not d.up]
+                if not missing or clock.now() - started >= cfg.start.ready_timeout_s:
+                    ready = True
+                    text = (
+                        "running" if not missing else f"running degraded: {', '.join(missing)} down"
+                    )
+                    notifier.ready(text)
+                    log.info("ready: %s", text)
+            loop.rate.wait()
+    finally:
+        notifier.stopping()
+        loop.close()
+        notifier.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        log.info("stopped: base held, pose saved")
+    return 0
