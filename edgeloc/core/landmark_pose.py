@@ -123,6 +123,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+_NEXT = np.array([1, 2, 3, 0])  # each corner's successor, TL → TR → BR → BL → TL
 _UNIT_SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
 
 
@@ -149,7 +150,8 @@ def square_in_plane(
     mr = m @ rot2.T
     side = float(np.sum(mr * q) / np.sum(mr * mr))
     rms = float(np.sqrt(np.mean(np.sum((q - side * mr) ** 2, axis=1))))
-    area = 0.5 * float(np.sum(q[:, 0] * np.roll(q[:, 1], -1) - np.roll(q[:, 0], -1) * q[:, 1]))
+    nxt = q[_NEXT]
+    area = 0.5 * float(np.sum(q[:, 0] * nxt[:, 1] - nxt[:, 0] * q[:, 1]))
     x = c * e1 + s * e2
     y = -s * e1 + c * e2
     return np.column_stack([x, y, n]), side, rms, area

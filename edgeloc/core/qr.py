@@ -58,8 +58,13 @@ class Detection:
     @property
     def side_px(self) -> float:
         """Mean side length in pixels."""
-        c = self.corners
-        return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+        (ax, ay), (bx, by), (cx, cy), (dx, dy) = self.corners.tolist()
+        return 0.25 * (
+            math.hypot(bx - ax, by - ay)
+            + math.hypot(cx - bx, cy - by)
+            + math.hypot(dx - cx, dy - cy)
+            + math.hypot(ax - dx, ay - dy)
+        )
 
 
 def diagonal_intersection(c: NDArray[np.float64]) -> NDArray[np.float64]:

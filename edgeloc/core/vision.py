@@ -485,7 +485,7 @@ def _inside_quad(uv: NDArray[np.float64], quad: NDArray[np.float64]) -> NDArray[
     if len(uv) == 0:
         return np.zeros(0, dtype=bool)
     a = quad
-    b = np.roll(quad, -1, axis=0)
+    b = quad[[1, 2, 3, 0]]
     cross = (b[:, 0] - a[:, 0])[None, :] * (uv[:, 1:2] - a[:, 1][None, :]) - (b[:, 1] - a[:, 1])[
         None, :
     ] * (uv[:, 0:1] - a[:, 0][None, :])
