@@ -9,8 +9,10 @@ forced), it
 2. weighs them with the likelihood field of all lasers (:mod:`edgeloc.core.sensor_model`),
 3. tracks the short- and long-term average fit (``w_fast``, ``w_slow``: augmented MCL),
 4. every ``resample_interval`` updates resamples with the low-variance sampler, the count
-   chosen by KLD-sampling, replacing a share ``max(0, 1 - w_fast/w_slow)`` with uniform
-   random poses in free space (recovery from a kidnapping or a lost track),
+   chosen by KLD-sampling, replacing a share ``max(0, 1 - w_fast/(r·w_slow))`` with
+   uniform random poses in free space (recovery from a kidnapping or a lost track;
+   ``r`` = ``recovery_fit_ratio``, 1 in Thrun's rule: below 1, the small dips of the fit
+   that people and moved furniture cause do not keep feeding random particles in),
 5. estimates the pose from the heaviest particle cluster (not the mean of all particles,
    which lies between hypotheses when there are several) with that cluster's covariance.
 
@@ -79,6 +81,13 @@ class AmclParams:
     recovery_alpha_fast: float = key(
         0.1, "augmented MCL: rate of the short-term fit average", minimum=0.0, maximum=1.0
     )
+    recovery_fit_ratio: float = key(
+        0.7,
+        "inject random particles only when the short-term fit falls below this share of the "
+        "long-term fit (1 = Thrun's rule; lower ignores the dips unmapped obstacles cause)",
+        minimum=0.01,
+        maximum=1.0,
+    )
     laser_max_beams: int = key(60, "beams used per laser and update (evenly subsampled)", minimum=1)
     laser_z_hit: float = key(0.5, "likelihood field: weight of the Gaussian hit term", minimum=0.0)
     laser_z_rand: float = key(0.5, "likelihood field: weight of the uniform term", minimum=0.0)
@@ -108,7 +117,7 @@ class AmclParams:
         minimum=0.01,
     )
     cluster_keep_ratio: float = key(
-        0.25,
+        0.1,
         "the cluster of the previous estimate stays the answer while it holds at least this "
         "share of the heaviest cluster's weight (0: always the heaviest)",
         minimum=0.0,
@@ -208,17 +217,21 @@ def best_cluster_estimate(
                 best = own
         members = labels == best
         p, w, share = poses[members], weights[members], float(mass[best] / mass.sum())
-    sectors = 16
-    width = 2 * math.pi / sectors
-    sector = ((p[:, 2] + math.pi) * (1.0 / width)).astype(np.int64) % sectors
-    mode = (np.argmax(np.bincount(sector, weights=w, minlength=sectors)) + 0.5) * width - math.pi
-    near = np.abs(angle_diff(p[:, 2], mode)) <= math.pi / 4
-    if not near.all():
-        p, w = p[near], w[near]
     total = w.sum()
     wn = w / total if total > 0 else np.full(len(w), 1.0 / len(w))
-    yaw = math.atan2(float(wn @ np.sin(p[:, 2])), float(wn @ np.cos(p[:, 2])))
-    mean = np.array([wn @ p[:, 0], wn @ p[:, 1], yaw])
+    c, sn = np.cos(p[:, 2]), np.sin(p[:, 2])
+    mc, ms = float(wn @ c), float(wn @ sn)
+    if math.hypot(mc, ms) < 0.9:  # headings spread or split: refine around the mode
+        sectors = 16
+        width = 2 * math.pi / sectors
+        sector = ((p[:, 2] + math.pi) * (1.0 / width)).astype(np.int64) % sectors
+        peak = np.argmax(np.bincount(sector, weights=wn, minlength=sectors))
+        mode = (peak + 0.5) * width - math.pi
+        near = np.abs(angle_diff(p[:, 2], mode)) <= math.pi / 4
+        p, wn, c, sn = p[near], wn[near], c[near], sn[near]
+        wn = wn / wn.sum() if wn.sum() > 0 else np.full(len(wn), 1.0 / len(wn))
+        mc, ms = float(wn @ c), float(wn @ sn)
+    mean = np.array([wn @ p[:, 0], wn @ p[:, 1], math.atan2(ms, mc)])
     cov = weighted_covariance(p, wn, mean)
     return PoseEstimate(mean, cov, share, int(poses.shape[0]), count)
 
@@ -372,19 +385,24 @@ class Amcl:
         """Share of particles the next resampling replaces with random ones."""
         if self.params.recovery_alpha_slow <= 0 or self.w_slow <= 0:
             return 0.0
-        return max(0.0, 1.0 - self.w_fast / self.w_slow)
+        return max(0.0, 1.0 - self.w_fast / (self.params.recovery_fit_ratio * self.w_slow))
 
     def _resample(self) -> None:
         p = self.params
         n_max = p.max_particles
+        adaptive = p.min_particles < n_max
         idx = resample.low_variance(self.weights, n_max, self.rng)
-        candidates = self.particles[idx[self.rng.permutation(n_max)]]
+        if adaptive:  # KLD keeps a prefix: it must be a random subsample, not sorted
+            idx = idx[self.rng.permutation(n_max)]
+        candidates = self.particles[idx]
         n_random = int(self.rng.binomial(n_max, self.random_fraction))
         if n_random:
             slots = self.rng.choice(n_max, n_random, replace=False)
             candidates[slots] = sample_free_poses(self.grid, n_random, self.rng)
-        keys = kld.bin_keys(candidates, p.kld_bin_xy, math.radians(p.kld_bin_yaw))
-        n = kld.kld_count(keys, p.kld_err, p.kld_z, p.min_particles, n_max)
+        n = n_max
+        if adaptive:
+            keys = kld.bin_keys(candidates, p.kld_bin_xy, math.radians(p.kld_bin_yaw))
+            n = kld.kld_count(keys, p.kld_err, p.kld_z, p.min_particles, n_max)
         kept = candidates[:n]
         self.stats.random_particles += int(np.count_nonzero(slots < n)) if n_random else 0
         self.particles = kept
