@@ -335,3 +335,20 @@ def test_downscaled_decoding_works_close_up_and_keeps_full_resolution_corners():
     assert [d.payload for d in dets] == [payload_at(1.0, 2.0)]
     assert dets[0].refined
     assert np.abs(dets[0].corners - f.corners[0]).max() < 0.3
+
+
+def test_three_codes_in_a_simulator_frame_all_found_and_fused():
+    from edgeloc.sim.camera import CameraRenderer, CeilingCode, CeilingPlane, CeilingScene
+
+    payloads = [payload_at(1.0 + 0.5 * i, 2.0 + 0.1 * (i - 1), 2.6, 9 * i) for i in range(3)]
+    codes = [CeilingCode(decode_payload(p).matrix(), 0.21, p) for p in payloads]
+    poly = np.array([[-5.0, -5.0], [8.0, -5.0], [8.0, 8.0], [-5.0, 8.0]])
+    r = CameraRenderer(CeilingScene([CeilingPlane(poly, 2.6)], [], codes), seed=0)
+    robot = np.array([1.5, 2.0, 0.7])
+    f = r.render(se2_to_se3(robot) @ base_to_camera())
+    assert sum(c.fully_in_view for c in f.info.codes) == 3
+    res = pipeline(tracker=False).process(f.rgb, f.depth_raw)
+    assert sorted(d.payload for d in res.detections) == sorted(payloads)
+    assert sorted(res.fix.payloads) == sorted(payloads) and res.rejections == ()
+    assert np.hypot(*(res.fix.pose[:2] - robot[:2])) < 0.005
+    assert abs(angle_diff(res.fix.yaw, robot[2])) < math.radians(0.3)
