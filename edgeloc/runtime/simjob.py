@@ -96,12 +96,15 @@ def run_sim(
     options: SimOptions,
     progress: Callable[[dict[str, Any]], None] | None = None,
     schedule: Callable[[Any], None] | None = None,
+    world: Any = None,
 ) -> SimReport:
     """Drive the route once per lap with the full loop; returns the report.
 
-    ``schedule(scenario)`` may inject events (kidnapping, dropouts, changes) before the run.
+    ``schedule(scenario)`` may inject events (kidnapping, dropouts, changes) before the run;
+    ``world`` (a :class:`~edgeloc.sim.world.World`) replaces the configured one, e.g. with
+    rogue codes added. The map is always that world without its changes.
     """
-    run = build(cfg, options)
+    run = build(cfg, options, world)
     if schedule is not None:
         schedule(run.scenario)
     report = SimReport(options)
@@ -192,7 +195,7 @@ class SimRun:
     camera: Any
 
 
-def build(cfg: Config, options: SimOptions) -> SimRun:
+def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     """Assemble scenario, devices, localizer, vision and loop from config + options."""
     from edgeloc.core.amcl import AmclParams
     from edgeloc.core.map import OccupancyMap
@@ -207,7 +210,7 @@ def build(cfg: Config, options: SimOptions) -> SimRun:
     from edgeloc.runtime.sim_devices import ScenarioClock, SimBase, SimCamera, SimLaser
     from edgeloc.runtime.supervisor import Supervised
     from edgeloc.sim.floorplan import rasterize
-    from edgeloc.sim.scenario import Scenario, SimParams
+    from edgeloc.sim.scenario import Scenario, SimParams, default_lasers
 
     sim_params: SimParams = cfg.get(SimParams)
     overrides = {
@@ -216,14 +219,23 @@ def build(cfg: Config, options: SimOptions) -> SimRun:
         if v is not None
     }
     sim_params = replace(sim_params, **overrides)
-    scenario = Scenario.from_params(
-        sim_params,
-        mounts=sensor_mounts(cfg),
-        base=cfg.sim_base,
-        odometry=cfg.sim_odometry,
-        camera_model=_camera_model(cfg),
-        laps=options.laps,
-    )
+    common = {
+        "mounts": sensor_mounts(cfg),
+        "base": cfg.sim_base,
+        "odometry": cfg.sim_odometry,
+        "camera_model": _camera_model(cfg),
+        "laps": options.laps,
+    }
+    if world is None:
+        scenario = Scenario.from_params(sim_params, **common)
+    else:
+        scenario = Scenario(
+            world,
+            seed=sim_params.seed,
+            lasers=default_lasers(sim_params),
+            step=sim_params.step,
+            **common,
+        )
     grid = rasterize(scenario.map_world)
     occupancy = OccupancyMap(grid.cells, grid.resolution, grid.origin)
     loop_params: LoopSettings = cfg.get(LoopSettings)
