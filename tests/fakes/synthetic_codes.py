@@ -481,6 +481,26 @@ def measure_accuracy(n: int = 80, light: bool = False, seed: int = 1) -> dict[st
     return out
 
 
+def measure_corners(n: int = 60, seed: int = 1) -> dict[str, list[float]]:
+    """Corner error (px) of zxing's corners and of the refined ones, per corner TL TR BR
+    BL (median) and overall p90, on simulator frames at 1.7-2.0 m."""
+    from edgeloc.core import qr
+
+    shots = [s for s in sim_shots(n, seed=seed) if s.corners is not None]
+    raw, ref = [], []
+    for s in shots:
+        for d in qr.detect(cv2.cvtColor(s.rgb, cv2.COLOR_RGB2GRAY)):
+            if d.payload == s.payload:
+                raw.append(np.linalg.norm(d.decoder_corners - s.corners, axis=1))
+                ref.append(np.linalg.norm(d.corners - s.corners, axis=1))
+    out = {}
+    for name, e in (("zxing", np.array(raw)), ("refined", np.array(ref))):
+        out[f"{name} median TL TR BR BL"] = [round(float(v), 3) for v in np.median(e, axis=0)]
+        out[f"{name} p90 all"] = [round(float(np.percentile(e, 90)), 3)]
+    out["codes"] = [len(raw), len(shots)]
+    return out
+
+
 def _main() -> None:
     """Hand-run measurements for the issue note: ``python tests/fakes/synthetic_codes.py``."""
     import argparse
@@ -492,12 +512,15 @@ def _main() -> None:
     from edgeloc.core import vision_bench
 
     p = argparse.ArgumentParser(description=_main.__doc__)
-    p.add_argument("what", choices=("bench", "rates", "accuracy", "accuracy-light"))
+    p.add_argument("what", choices=("bench", "rates", "accuracy", "accuracy-light", "corners"))
     p.add_argument("--frames", type=int, default=30)
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
     args = p.parse_args()
     cv2.setNumThreads(1)
+    if args.what == "corners":
+        print(json.dumps(measure_corners(args.frames), indent=1))
+        return
     if args.what.startswith("accuracy"):
         res = measure_accuracy(args.frames, light=args.what == "accuracy-light")
         print(json.dumps(res, indent=1))
