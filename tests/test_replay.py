@@ -154,3 +154,14 @@ def test_replay_command_writes_the_json_contract(tmp_path):
     assert set(data["errors"]) >= {"mean_m", "sd_m", "max_m", "mean_yaw_deg", "lost_fraction"}
     assert len(data["poses"]) == data["scans"] and len(data["poses"][0]) == 4
     assert data["errors"]["mean_m"] < 0.06
+
+
+def test_map_build_command_writes_yaml_and_pgm(tmp_path):
+    from edgeloc.runtime.cli import main
+
+    out = tmp_path / "built.yaml"
+    assert main(["map", "build", FREIBURG, "-o", str(out), "--max-lines", "400", "--quiet"]) == 0
+    grid = R.load_map(out)
+    assert (tmp_path / "built.pgm").is_file()
+    assert grid.resolution == 0.05
+    assert (grid.occupancy == OCCUPIED).sum() > 500
