@@ -5,6 +5,10 @@ instrumentation, so coverage guides the mutations) and a ``check(data: bytes)`` 
 :mod:`properties` or built on it. Any exception that escapes ``check`` is a crash: libFuzzer
 saves the input (``-artifact_prefix``, set by ``scripts/fuzz.sh`` to ``fuzz/crashes/``) and
 stops. Known, already-reported defects are tolerated unless ``EDGELOC_FUZZ_STRICT=1``.
+
+Replay one input (a crasher, a seed) without fuzzing::
+
+    .venv/bin/python fuzz/fuzz_NAME.py fuzz/crashes/NAME-crash-…
 """
 
 from __future__ import annotations

@@ -264,7 +264,8 @@ def sick_codec(distance_bits: int = 13) -> Codec:
 
     return Codec(
         "sick",
-        lambda buf: sick.decode(buf, distance_bits=distance_bits),
+        # the driver decodes from its bytearray receive buffer
+        lambda buf: sick.decode(bytearray(buf), distance_bits=distance_bits),
         sick.MAX_FRAME,
         _sick_may_wait,
         _sick_verify,
@@ -336,7 +337,13 @@ def _hokuyo_may_wait(left: bytes) -> bool:
 def hokuyo_codec() -> Codec:
     from edgeloc.drivers import hokuyo_urg_codec as urg
 
-    return Codec("hokuyo", urg.decode, urg.MAX_MESSAGE_BYTES, _hokuyo_may_wait, _hokuyo_verify)
+    return Codec(
+        "hokuyo",
+        lambda buf: urg.decode(bytearray(buf)),  # the Deframer's buffer is a bytearray
+        urg.MAX_MESSAGE_BYTES,
+        _hokuyo_may_wait,
+        _hokuyo_verify,
+    )
 
 
 def check_hokuyo(data: bytes) -> list[Any]:
@@ -371,10 +378,14 @@ def rflex_codec() -> Codec:
 
 
 def check_rflex(data: bytes) -> list[Any]:
-    """Codec invariants, and every packet found parses to a report (or None) quietly."""
+    """Codec invariants; the driver's way (``decode_all`` / ``decode_detailed`` at an offset
+    into a bytearray) finds the same packets; every packet parses to a report or None."""
     from edgeloc.drivers import rflex_codec as rflex
 
     packets = check_stream(rflex_codec(), data)
+    in_place, used, _ = rflex.decode_all(bytearray(data))
+    require(in_place == packets, "rflex: decoding at an offset differs from decoding a slice")
+    require(0 <= used <= len(data), f"rflex: decode_all consumed {used} of {len(data)}")
     for packet in packets:
         rflex.parse_report(packet)
     return packets

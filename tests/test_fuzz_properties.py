@@ -499,6 +499,14 @@ def test_world_files_raise_only_config_error(data, edit) -> None:
 # ------------------------------------------------------------------------------ upkeep
 
 
+def test_the_drivers_decode_with_the_fuzzed_codecs() -> None:
+    from edgeloc.drivers import atrv_base, hokuyo_urg, sick_lms200
+
+    assert sick_lms200.decode is sick.decode
+    assert hokuyo_urg.decode is urg.decode
+    assert atrv_base.decode is rflex.decode and atrv_base.decode_detailed is rflex.decode_detailed
+
+
 def test_every_known_defect_is_pinned_by_a_regression_test() -> None:
     regressions = (Path(__file__).parent / "test_fuzz_regressions.py").read_text()
     for defect in P.KNOWN_DEFECTS:
