@@ -245,6 +245,7 @@ def test_float_registered_depth_is_accepted(normal_shots):
 def test_light_fallback_runs_the_threshold_only_when_nothing_decodes():
     blank = cv2.cvtColor(render([], seed=0).rgb, cv2.COLOR_RGB2BGR)[..., ::-1].copy()
     res = pipeline(tracker=False, light_fallback=True).process(blank, None)
+    assert not pipeline().light_in_view(blank)
     assert not pipeline().light_in_view(cv2.cvtColor(blank, cv2.COLOR_RGB2GRAY))
     assert res.detections == () and res.fix is None
 

@@ -241,9 +241,10 @@ class VisionPipeline:
     def _threshold(self, grey: NDArray[np.uint8]) -> NDArray[np.uint8]:
         return adaptive_threshold(grey, self.params.threshold_window, self.params.threshold_offset)
 
-    def light_in_view(self, grey: NDArray[np.uint8]) -> bool:
-        """A saturated patch (a lamp) in the frame, judged on every 4th pixel."""
-        sample = grey[::4, ::4]
+    def light_in_view(self, image: NDArray[np.uint8]) -> bool:
+        """A saturated patch (a lamp) in a grey or colour frame, judged on every 4th pixel
+        (the green channel of a colour frame: no conversion needed)."""
+        sample = image[::4, ::4] if image.ndim == 2 else image[::4, ::4, 1]
         return bool(
             np.count_nonzero(sample >= 250) > self.params.light_saturated_share * sample.size
         )
@@ -273,15 +274,14 @@ class VisionPipeline:
             if p.downscale > 1:
                 return self._detect_downscaled(grey)
             dets = qr.detect(grey, refine=p.refine_corners)
-        if not dets and p.light_fallback:
+        if not dets and p.light_fallback and self.light_in_view(rgb):
             grey = to_grey(rgb, "rgb") if grey is None else grey
-            if self.light_in_view(grey):
-                dets = [
-                    qr.make_detection(grey, t, c, n, refine=p.refine_corners)
-                    for t, c, n in self._decode(self._threshold(grey))
-                ]
-                if self._tracker is not None:
-                    self._tracker.add(dets)
+            dets = [
+                qr.make_detection(grey, t, c, n, refine=p.refine_corners)
+                for t, c, n in self._decode(self._threshold(grey))
+            ]
+            if self._tracker is not None:
+                self._tracker.add(dets)
         return dets
 
     def _detect_downscaled(self, grey: NDArray[np.uint8]) -> list[qr.Detection]:
