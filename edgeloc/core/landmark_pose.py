@@ -123,7 +123,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-_NEXT = np.array([1, 2, 3, 0])  # each corner's successor, TL → TR → BR → BL → TL
 _UNIT_SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
 
 
@@ -134,27 +133,42 @@ def square_in_plane(
 
     Returns ``(rotation with z = normal, side, rms residual, signed area)``; a negative
     area means the corners run the wrong way round (the code's back faces the camera).
+    Four points: plain floats beat numpy's per-call overhead here (hot path).
     """
-    n = normal / np.linalg.norm(normal)
-    e1 = _cross(n, np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0]))
-    e1 /= np.linalg.norm(e1)
-    e2 = _cross(n, e1)
-    q = np.column_stack([(points - centre) @ e1, (points - centre) @ e2])
-    m = _UNIT_SQUARE
-    theta = math.atan2(
-        float(np.sum(m[:, 0] * q[:, 1] - m[:, 1] * q[:, 0])),
-        float(np.sum(m[:, 0] * q[:, 0] + m[:, 1] * q[:, 1])),
-    )
+    nx, ny, nz = (float(v) for v in normal)
+    k = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    nx, ny, nz = nx * k, ny * k, nz * k
+    # e1 = n x (a helper axis not parallel to n), e2 = n x e1
+    if abs(ny) < 0.9:
+        e1 = (-nz, 0.0, nx)  # n x (0, 1, 0)
+    else:
+        e1 = (0.0, nz, -ny)  # n x (1, 0, 0)
+    k = 1.0 / math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+    e1 = (e1[0] * k, e1[1] * k, e1[2] * k)
+    e2 = (ny * e1[2] - nz * e1[1], nz * e1[0] - nx * e1[2], nx * e1[1] - ny * e1[0])
+    rel = (np.asarray(points, dtype=np.float64) - centre) @ np.array([e1, e2]).T
+    q = rel.tolist()
+    m = _UNIT_SQUARE.tolist()
+    cross = sum(mi[0] * qi[1] - mi[1] * qi[0] for mi, qi in zip(m, q, strict=True))
+    dot = sum(mi[0] * qi[0] + mi[1] * qi[1] for mi, qi in zip(m, q, strict=True))
+    theta = math.atan2(cross, dot)
     c, s = math.cos(theta), math.sin(theta)
-    rot2 = np.array([[c, -s], [s, c]])
-    mr = m @ rot2.T
-    side = float(np.sum(mr * q) / np.sum(mr * mr))
-    rms = float(np.sqrt(np.mean(np.sum((q - side * mr) ** 2, axis=1))))
-    nxt = q[_NEXT]
-    area = 0.5 * float(np.sum(q[:, 0] * nxt[:, 1] - nxt[:, 0] * q[:, 1]))
-    x = c * e1 + s * e2
-    y = -s * e1 + c * e2
-    return np.column_stack([x, y, n]), side, rms, area
+    mr = [(c * mx - s * my, s * mx + c * my) for mx, my in m]
+    side = sum(a[0] * b[0] + a[1] * b[1] for a, b in zip(mr, q, strict=True)) / sum(
+        a[0] * a[0] + a[1] * a[1] for a in mr
+    )
+    rms = math.sqrt(
+        sum(
+            (b[0] - side * a[0]) ** 2 + (b[1] - side * a[1]) ** 2
+            for a, b in zip(mr, q, strict=True)
+        )
+        / 4.0
+    )
+    area = 0.5 * sum(q[i][0] * q[(i + 1) % 4][1] - q[(i + 1) % 4][0] * q[i][1] for i in range(4))
+    x = (c * e1[0] + s * e2[0], c * e1[1] + s * e2[1], c * e1[2] + s * e2[2])
+    y = (-s * e1[0] + c * e2[0], -s * e1[1] + c * e2[1], -s * e1[2] + c * e2[2])
+    rot = np.array([[x[0], y[0], nx], [x[1], y[1], ny], [x[2], y[2], nz]])
+    return rot, side, rms, area
 
 
 def plane_pose(
@@ -162,10 +176,14 @@ def plane_pose(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float, float]:
     """Corner rays on the depth plane → ``(T_camera_landmark, corners_3d, side, rms, area)``."""
     corners_px = np.asarray(corners_px, dtype=np.float64)
-    pts = plane.intersect(rgb.rays(corners_px))
-    centre = plane.intersect(rgb.rays(diagonal_intersection(corners_px)[None]))[0]
+    pixels = np.vstack([corners_px, diagonal_intersection(corners_px)[None]])
+    hit = plane.intersect(rgb.rays(pixels))  # four corners and the centre in one go
+    pts, centre = hit[:4], hit[4]
     rot, side, rms, area = square_in_plane(pts, centre, plane.normal)
-    return se3(rot, centre), pts, side, rms, area
+    t = np.eye(4)
+    t[:3, :3] = rot
+    t[:3, 3] = centre
+    return t, pts, side, rms, area
 
 
 def pnp_pose(
