@@ -23,7 +23,7 @@ while [ $# -gt 0 ]; do
         --only) ONLY="${2:?--only needs a harness name}"; shift 2 ;;
         --only=*) ONLY="${1#*=}"; shift ;;
         --strict) STRICT=1; shift ;;
-        -h|--help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "fuzz: unknown option $1 (see --help)" >&2; exit 2 ;;
     esac
 done
