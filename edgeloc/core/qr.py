@@ -633,12 +633,11 @@ class Tracker:
     def _roi(
         self, corners: NDArray[np.float64], w: int, h: int
     ) -> tuple[int, int, int, int] | None:
-        side = float(np.abs(corners[0] - corners[2]).max())  # ~ the side, any rotation
+        us, vs = corners[:, 0].tolist(), corners[:, 1].tolist()
+        side = max(abs(us[0] - us[2]), abs(vs[0] - vs[2]))  # ~ the side, any rotation
         pad = self.margin * side + self.slack_px
-        lo = np.floor(corners.min(axis=0) - pad).astype(int)
-        hi = np.ceil(corners.max(axis=0) + pad).astype(int)
-        x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
-        x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
+        x0, y0 = max(math.floor(min(us) - pad), 0), max(math.floor(min(vs) - pad), 0)
+        x1, y1 = min(math.ceil(max(us) + pad), w), min(math.ceil(max(vs) + pad), h)
         if x1 - x0 < 21 or y1 - y0 < 21:
             return None
         return x0, y0, x1, y1
