@@ -12,7 +12,9 @@ forced), it
    chosen by KLD-sampling, replacing a share ``max(0, 1 - w_fast/(r·w_slow))`` with
    uniform random poses in free space (recovery from a kidnapping or a lost track;
    ``r`` = ``recovery_fit_ratio``, 1 in Thrun's rule: below 1, the small dips of the fit
-   that people and moved furniture cause do not keep feeding random particles in),
+   that people and moved furniture cause do not keep feeding random particles in; each
+   injected pose is the best-fitting of ``recovery_oversample`` uniform draws, which finds
+   the robot again on a large floor far sooner than uniform draws alone),
 5. estimates the pose from the heaviest particle cluster (not the mean of all particles,
    which lies between hypotheses when there are several) with that cluster's covariance.
 
@@ -87,6 +89,13 @@ class AmclParams:
         "long-term fit (1 = Thrun's rule; lower ignores the dips unmapped obstacles cause)",
         minimum=0.01,
         maximum=1.0,
+    )
+    recovery_oversample: int = key(
+        10,
+        "recovery draws this many uniform free-space poses per injected particle and keeps "
+        "the ones the current scans fit best (1: plain uniform injection, as Nav2)",
+        minimum=1,
+        maximum=100,
     )
     laser_max_beams: int = key(60, "beams used per laser and update (evenly subsampled)", minimum=1)
     laser_z_hit: float = key(0.5, "likelihood field: weight of the Gaussian hit term", minimum=0.0)
@@ -286,8 +295,10 @@ class Amcl:
             range_max=None if params.laser_max_range < 0 else params.laser_max_range,
         )
         self.stats = AmclStats()
-        self.w_slow = 0.0
+        self.w_slow = 0.0  # bias-corrected running averages of the fit (see _weigh)
         self.w_fast = 0.0
+        self._fit_ema = [0.0, 0.0]
+        self._fit_updates = 0
         self.last_fit = math.nan
         self._min_a = math.radians(params.update_min_a)
         self._odom_at_update: Array | None = None
@@ -298,6 +309,7 @@ class Amcl:
         self._uniform = True
         self._estimate: PoseEstimate | None = None
         self._previous: Array | None = None
+        self._prepared: list[tuple[RangeScan, NDArray[np.float32]]] = []
         self.global_localization()
 
     # ----------------------------------------------------------------- initialisation
@@ -361,6 +373,7 @@ class Amcl:
     def _weigh(self, scans: list[RangeScan]) -> None:
         mb = self.params.laser_max_beams
         prepared = [(s, beam_endpoints(s, mb)) for s in scans]
+        self._prepared = prepared
         loglik, beams = self.model.log_likelihood(self.particles, prepared)
         if beams == 0:
             return
@@ -368,11 +381,17 @@ class Amcl:
         w_avg = float(self.weights @ fit)
         self.last_fit = w_avg
         a_slow, a_fast = self.params.recovery_alpha_slow, self.params.recovery_alpha_fast
-        if self.w_slow == 0.0:
-            self.w_slow = self.w_fast = w_avg
-        else:
-            self.w_slow += a_slow * (w_avg - self.w_slow)
-            self.w_fast += a_fast * (w_avg - self.w_fast)
+        # Exponential averages started at 0 and divided by (1 - (1 - a)^n), so that the
+        # slow one is the plain mean of the fits so far until 1/a updates have passed: a
+        # start at the first (poor, unconverged) fit would take ~1/a updates to forget it
+        # and hide a kidnapping in that time.
+        self._fit_updates += 1
+        n = self._fit_updates
+        ema = self._fit_ema
+        ema[0] += a_slow * (w_avg - ema[0])
+        ema[1] += a_fast * (w_avg - ema[1])
+        self.w_slow = ema[0] / (1.0 - (1.0 - a_slow) ** n) if a_slow > 0 else w_avg
+        self.w_fast = ema[1] / (1.0 - (1.0 - a_fast) ** n) if a_fast > 0 else w_avg
         if self._uniform:
             self.weights = resample.normalise_log_weights(loglik)
         else:
@@ -398,7 +417,7 @@ class Amcl:
         n_random = int(self.rng.binomial(n_max, self.random_fraction))
         if n_random:
             slots = self.rng.choice(n_max, n_random, replace=False)
-            candidates[slots] = sample_free_poses(self.grid, n_random, self.rng)
+            candidates[slots] = self._recovery_poses(n_random)
         n = n_max
         if adaptive:
             keys = kld.bin_keys(candidates, p.kld_bin_xy, math.radians(p.kld_bin_yaw))
@@ -410,6 +429,15 @@ class Amcl:
         self._uniform = True
         self._since_resample = 0
         self.stats.resamples += 1
+
+    def _recovery_poses(self, n: int) -> Array:
+        """``n`` random free-space poses, the best-fitting of ``recovery_oversample × n``."""
+        k = self.params.recovery_oversample
+        if k <= 1 or not self._prepared:
+            return sample_free_poses(self.grid, n, self.rng)
+        pool = sample_free_poses(self.grid, min(n * k, 20_000), self.rng)
+        loglik, _ = self.model.log_likelihood(pool, self._prepared)
+        return pool[np.argpartition(-loglik, n - 1)[:n]] if n < len(pool) else pool
 
     # ----------------------------------------------------------------- outputs and hooks
 
