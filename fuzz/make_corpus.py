@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import json
 import math
 import shutil
 from pathlib import Path
@@ -142,6 +143,21 @@ def fakenect_seeds() -> list[bytes]:
     return [b"\0" + "\n".join(names).encode() + b"\n", b"\1" + tilt, b"\1" + rec.RGB_HEADER]
 
 
+def pose_seeds() -> list[bytes]:
+    record = {
+        "version": 1,
+        "frame_id": "map",
+        "map_sha256": "0" * 64,  # properties.POSE_MAP_SHA
+        "x": 12.5,
+        "y": -3.25,
+        "yaw": 1.5,
+        "covariance": [0.04, 0.001, 0.0, 0.001, 0.04, 0.0, 0.0, 0.0, 0.01],
+        "wall_time": 1.7e9,
+    }
+    text = json.dumps(record).encode()  # as PoseStore.save writes it
+    return [b"\0" + text, b"\1" + text, b"\1" + text[: len(text) // 2]]
+
+
 def world_seeds() -> list[bytes]:
     text = worlds.path_of("default").read_bytes()
     box = (
@@ -164,6 +180,7 @@ SEEDS = {
     "carmen": carmen_seeds,
     "fakenect": fakenect_seeds,
     "world": world_seeds,
+    "pose": pose_seeds,
 }
 
 

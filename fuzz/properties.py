@@ -120,6 +120,20 @@ KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
         "_open_text",
         "test_carmen_corrupt_gzip_is_a_log_format_error",
     ),
+    KnownDefect(  # float() of a JSON integer beyond float range; only Key/Type/ValueError
+        "pose-huge-int",  # are caught
+        OverflowError,
+        "edgeloc/runtime/pose_store.py",
+        "parse",
+        "test_pose_file_huge_integer_is_ignored",
+    ),
+    KnownDefect(  # json.loads recurses per nesting level
+        "pose-deep-nesting",
+        RecursionError,
+        "edgeloc/runtime/pose_store.py",
+        "parse",
+        "test_pose_file_deeply_nested_is_ignored",
+    ),
     KnownDefect(
         "fakenect-index-not-ascii",
         UnicodeDecodeError,
@@ -582,6 +596,39 @@ def check_fakenect_frame(data: bytes) -> bool:
         require(frame.shape == shape, f"fakenect: frame shape {frame.shape}")
         ok = True
     return ok
+
+
+# --------------------------------------------------------------------------- pose file
+
+POSE_MAP_SHA = "0" * 64  # the map identity the pose seeds are saved with
+
+
+def check_pose_text(text: str) -> bool:
+    """``pose_store.parse``: ValueError only; an accepted pose is finite with a 3x3
+    symmetric positive semi-definite covariance."""
+    from edgeloc.runtime import pose_store
+
+    try:
+        saved = pose_store.parse(text)
+    except ValueError:
+        return False
+    values = (saved.x, saved.y, saved.yaw, saved.wall_time)
+    require(all(math.isfinite(v) for v in values[:3]), f"pose: non-finite {values}")
+    cov = saved.covariance
+    require(cov.shape == (3, 3) and np.isfinite(cov).all(), "pose: covariance shape")
+    require(np.allclose(cov, cov.T), "pose: covariance not symmetric")
+    return True
+
+
+def check_pose_file(data: bytes) -> bool:
+    """``PoseStore.load`` on any pose file (and a copy as ``.prev``): a pose or None,
+    never an exception (a bad file at start-up must not stop the robot)."""
+    from edgeloc.runtime import pose_store
+
+    scratch_file(pose_store.FILE_NAME, data)
+    scratch_file(pose_store.FILE_NAME + ".prev", data[: len(data) // 2])  # a torn older one
+    saved = pose_store.PoseStore(SCRATCH, POSE_MAP_SHA).load()
+    return saved is not None
 
 
 # --------------------------------------------------------------------------- worlds

@@ -464,6 +464,45 @@ def test_fakenect_full_frames_decode_to_their_shapes() -> None:
     assert P.check_fakenect_frame(rec.DEPTH_HEADER + bytes(rec.DEPTH_BYTES)) is True
 
 
+# ------------------------------------------------------------------------------ pose file
+
+POSE_SEED = (FUZZ / "corpus" / "pose").iterdir()
+POSE_TEXT = next(f.read_bytes()[1:] for f in POSE_SEED if f.read_bytes()[:1] == b"\0").decode()
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=10) | st.dictionaries(st.text(max_size=8), inner),
+    max_leaves=15,
+)
+
+
+def test_pose_seed_is_accepted() -> None:
+    assert P.check_pose_text(POSE_TEXT) is True
+    assert P.check_pose_file(POSE_TEXT.encode()) is True
+
+
+@FAST
+@given(st.sampled_from(["x", "y", "yaw", "covariance", "map_sha256", "wall_time", "version"]),
+       json_values | st.just(...))  # fmt: skip
+def test_pose_any_field_value_is_rejected_with_value_error_or_consistent(field, value) -> None:
+    import json
+
+    record = json.loads(POSE_TEXT)
+    if value is ...:
+        del record[field]
+    else:
+        record[field] = value
+    check("check_pose_text", json.dumps(record))
+
+
+@FAST
+@given(edits)
+def test_pose_torn_or_corrupt_files_are_ignored_never_raised(edit) -> None:
+    data = mutate(POSE_TEXT.encode(), edit)
+    check("check_pose_text", data.decode("utf-8", "replace"))
+    check("check_pose_file", data)
+    check("check_pose_file", POSE_TEXT.encode()[: len(data) % len(POSE_TEXT)])
+
+
 # ------------------------------------------------------------------------------ worlds
 
 BOX_WORLD = (FUZZ / "corpus" / "world" / "df3e2aed40d17f80").read_bytes()[1:]

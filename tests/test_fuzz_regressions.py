@@ -23,7 +23,7 @@ import pytest
 from edgeloc.core import map as grid
 from edgeloc.drivers import kinect_recording as rec
 from edgeloc.errors import ConfigError, LogFormatError, MapError
-from edgeloc.runtime import carmen, config
+from edgeloc.runtime import carmen, config, pose_store
 from edgeloc.runtime.replay import load_map
 from edgeloc.sim.world import load_world
 
@@ -207,6 +207,48 @@ def test_fakenect_index_not_ascii_is_a_log_format_error(tmp_path: Path) -> None:
     (tmp_path / rec.INDEX).write_bytes(b"d-1.000000-5.pgm\n\xe9\n")
     with pytest.raises(LogFormatError, match="INDEX"):
         rec.Recording(tmp_path)
+
+
+POSE = (
+    '{"version": 1, "frame_id": "map", "map_sha256": "ab", "x": X, "y": 2.0, "yaw": 0.5, '
+    '"covariance": COV, "wall_time": 1.0}'
+)
+COV = "[0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001]"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=OverflowError,
+    reason="runtime.pose_store.parse: float() of a JSON integer beyond float range raises "
+    "OverflowError, which neither parse nor PoseStore.load catches, so start-up dies on "
+    "such a file; catch OverflowError next to KeyError/TypeError/ValueError",
+)
+def test_pose_file_huge_integer_is_ignored(tmp_path: Path) -> None:
+    (tmp_path / pose_store.FILE_NAME).write_text(POSE.replace("X", "1" + "0" * 400).replace(
+        "COV", COV))  # fmt: skip
+    assert pose_store.PoseStore(tmp_path, "ab").load() is None
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=RecursionError,
+    reason="runtime.pose_store.parse: json.loads raises RecursionError on deeply nested "
+    "arrays, which PoseStore.load does not catch; catch RecursionError in parse",
+)
+def test_pose_file_deeply_nested_is_ignored(tmp_path: Path) -> None:
+    (tmp_path / pose_store.FILE_NAME).write_text("[" * 100_000)
+    assert pose_store.PoseStore(tmp_path, "ab").load() is None
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="runtime.pose_store.parse iterates data['covariance'] without checking it is a "
+    "list, so the string '111111111' is read as nine 1.0 values and the pose is trusted; "
+    "require isinstance(list) and len 9 before converting",
+)
+def test_pose_file_string_covariance_is_rejected() -> None:
+    with pytest.raises(ValueError, match="covariance"):
+        pose_store.parse(POSE.replace("X", "1.0").replace("COV", '"111111111"'))
 
 
 EMPTY_IMAGE = pytest.mark.xfail(
