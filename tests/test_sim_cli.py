@@ -36,3 +36,28 @@ def test_sim_off_policy_runs_without_camera(tmp_path, capsys):
     report = json.loads(out.read_text())
     assert report["loop"]["camera_frames"] == 0 and report["sim"]["frames_rendered"] == 0
     assert report["errors"]["n"] == 2
+
+
+def test_sim_over_the_wire_runs_the_real_drivers(tmp_path):
+    """--wire: real SICK/URG/base drivers over pyserial to emulators fed by the scenario."""
+    from edgeloc.runtime import config
+    from edgeloc.runtime.simjob import SimOptions, build
+
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+    run = build(config.defaults(), SimOptions(fusion="off", world=str(world), wire=True))
+    try:
+        drivers = {d.name: d.driver for d in (*run.loop.lasers, run.loop.base)}
+        assert type(drivers["sick"].driver).__name__ == "Lms200"
+        assert type(drivers["urg"].driver).__name__ == "HokuyoUrg"
+        assert type(drivers["base"].driver).__name__ == "AtrvBase"
+        while run.scenario.now < 4.0:
+            record = run.loop.tick()
+            run.loop.rate.wait()
+        assert record["devices"] == {"sick": "up", "urg": "up", "base": "up"}
+        true = run.scenario.true_pose
+        assert math.dist(record["pose"][:2], true[:2]) < 0.15  # tracking while driving
+        assert run.scenario.true_pose[0] > 0.5  # the robot really drove
+        assert drivers["sick"].driver.counters.checksum_errors == 0
+    finally:
+        run.loop.close()

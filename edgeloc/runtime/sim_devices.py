@@ -151,6 +151,11 @@ class SimCamera:
         self.rendered += 1
         self.queue.append(FrameSample(t, frame.rgb, frame.depth_raw, False, truth=frame.info))
 
+    def skip(self) -> None:
+        """Let the next frame time pass without a frame (the host could not keep up)."""
+        self.next_frame_time += self.period
+        self.skipped += 1
+
     def poll(self) -> list[FrameSample]:
         out = list(self.queue)
         self.queue.clear()

@@ -36,6 +36,7 @@ class SimOptions:
     camera_hz: float = 30.0
     max_time_s: float = 3600.0
     wire: bool = False
+    wire_faults: dict[str, str] | None = None  # device -> emulator fault query (with wire)
     vision_mode: str | None = None  # None = [vision] mode
 
 
@@ -245,29 +246,50 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     stack.set_pose(scenario.true_pose)  # the operator's initial pose, as in the paper
     scenario.follow_route(options.laps, steer_by=lambda: stack.pose()[0])
     camera = SimCamera(scenario, options.camera_hz, options.camera) if fusion is not None else None
-    clock = ScenarioClock(scenario, camera)
-
-    def sup(device: Any, stale_after_s: float = loop_params.device_stale_s) -> Supervised:
-        return Supervised(
-            device.name, lambda: device, clock, stale_after_s=stale_after_s, background=False
-        )
-
     base = SimBase(scenario)
-    lasers = [sup(SimLaser(scenario, name)) for name in scenario.lasers]
+    if options.wire:
+        from edgeloc.runtime import wire
+
+        epoch = time.monotonic() - scenario.now
+        wire.install_emulators(scenario, epoch, options.wire_faults)
+        clock: Any = wire.WireClock(scenario, camera, epoch)
+        drivers = wire.openers(cfg, clock.now)
+        order = ("base", "sick", "urg")  # odometry first, then the slow SICK baud scan
+        devices = {name: (name, drivers[name]) for name in order}
+    else:
+        clock = ScenarioClock(scenario, camera)
+        devices = {"base": ("base", lambda: base)}
+        devices |= {n: (n, lambda n=n: SimLaser(scenario, n)) for n in scenario.lasers}
+
+    def sup(
+        name: str, opener: Any, stale_after_s: float = loop_params.device_stale_s
+    ) -> Supervised:
+        return Supervised(name, opener, clock, stale_after_s=stale_after_s, background=False)
+
+    lasers = [sup(*devices[n]) for n in devices if n != "base"]
     vision = make_vision(cfg, options.vision_mode) if camera is not None else None
     loop = Loop(
         clock,
         stack,
         loop_params,
-        base=sup(base),
+        base=sup(*devices["base"]),
         base_control=base,
         lasers=lasers,
         # Rendering only near landmarks leaves gaps that a real camera would not have.
         camera=None
         if camera is None
-        else sup(camera, math.inf if options.camera == "landmarks" else loop_params.device_stale_s),
+        else sup(
+            "camera",
+            lambda: camera,
+            math.inf if options.camera == "landmarks" else loop_params.device_stale_s,
+        ),
         vision=vision,
     )
+    if options.wire:
+        # Open the slow devices (the SICK's baud scan) before the base, whose odometry
+        # reports would otherwise go unread meanwhile.
+        for device in (*lasers, loop.base):
+            device.poll()
     return SimRun(scenario, clock, loop, stack, camera)
 
 

@@ -75,6 +75,12 @@ def open_ports() -> list[EmulatorSerial]:
     return [p for p in _ports if p.is_open]
 
 
+def install_device(url: str, emulator: DeviceEmulator, faults: FaultSpec | None = None) -> None:
+    """Put a ready-made emulator behind ``url`` (e.g. one fed by a running simulation),
+    so the next ``serial_for_url(url)`` talks to it instead of building one from the URL."""
+    _devices[url] = _Device(EmulatedLine(emulator, faults or FaultSpec()))
+
+
 def forget_devices() -> None:
     """Drop every remembered (e.g. unplugged) device."""
     _devices.clear()
