@@ -53,8 +53,11 @@ def _series_panel(
     title: str,
     x_label: str,
     height: int = 220,
+    y_cap: float | None = None,
 ) -> np.ndarray:
-    """Line chart (cm on y) of ``{label: (x, y_metres, colour)}``."""
+    """Line chart (cm on y) of ``{label: (x, y_metres, colour)}``; values above ``y_cap``
+    are drawn at the top edge (the caption says so), so one divergence does not flatten
+    every other line."""
     import cv2
 
     img = np.full((height, width, 3), 255, np.uint8)
@@ -66,6 +69,9 @@ def _series_panel(
         return img
     x_max = max(float(np.max(x)) for x in xs) or 1.0
     y_max = max(0.05, max(float(np.nanmax(y)) for y in ys) * 1.1)
+    if y_cap is not None and y_max > y_cap:
+        y_max = y_cap
+        title += f" (values above {y_cap * 100:.0f} cm drawn at the top)"
     w, h = width - left - right, height - top - bottom
     cv2.rectangle(img, (left, top), (left + w, top + h), GREY, 1)
     for frac in (0.0, 0.5, 1.0):
@@ -150,9 +156,8 @@ def plot_experiment(per_waypoint: Mapping[str, Sequence[Sequence[float]]], path:
             arr[order, 2],
             colours[i % len(colours)],
         )
-    _write(
-        path, _series_panel(900, series, "error per waypoint measurement", "run x waypoint", 360)
-    )
+    title = "error per waypoint measurement"
+    _write(path, _series_panel(900, series, title, "run x waypoint", 360, y_cap=0.5))
 
 
 def _write(path: str, img: np.ndarray) -> None:
