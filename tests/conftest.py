@@ -44,7 +44,6 @@ def _leak_check(request: pytest.FixtureRequest) -> Iterator[None]:
         yield
         return
     threads_before = set(threading.enumerate())
-    gc.collect()
     fds_before = _open_fds()
     emulators_before = {id(e) for e in _open_emulators()}
     yield
@@ -60,13 +59,18 @@ def _leak_check(request: pytest.FixtureRequest) -> Iterator[None]:
             break
         time.sleep(0.01)
     problems += [f"thread still running: {t.name}" for t in new_threads]
-    gc.collect()
-    fds_after = _open_fds()
-    new_fds = {
-        fd: target
-        for fd, target in fds_after.items()
-        if fds_before.get(fd) != target and not target.startswith("/proc/")
-    }
+
+    def new_fds_now() -> dict[int, str]:
+        return {
+            fd: target
+            for fd, target in _open_fds().items()
+            if fds_before.get(fd) != target and not target.startswith("/proc/")
+        }
+
+    new_fds = new_fds_now()
+    if new_fds:  # unreferenced files close on collection: only then is a full gc worth it
+        gc.collect()
+        new_fds = new_fds_now()
     problems += [f"fd {fd} left open -> {target}" for fd, target in sorted(new_fds.items())]
     from edgeloc.sim.emulators import urlhandler
 
