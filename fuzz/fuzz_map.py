@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(1 << 22))
+os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # imdecode logs every broken image
 
 import harness
 import properties

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tempfile
 import tomllib
 import traceback
@@ -61,6 +62,7 @@ class KnownDefect:
     module: str  # path suffix of the edgeloc (or stdlib) file the exception comes from
     function: str
     regression: str  # the xfail test in tests/test_fuzz_regressions.py that pins it
+    message: str = ""  # a regular expression the error message must match, if given
 
 
 KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
@@ -105,6 +107,14 @@ KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
         "edgeloc/runtime/replay.py",
         "load_map",
         "test_load_map_yaml_not_utf8_is_a_map_error",
+    ),
+    KnownDefect(  # open() raises ValueError (not OSError) for a path with a NUL byte
+        "map-image-name-nul",
+        ValueError,
+        "edgeloc/runtime/replay.py",
+        "load_map",
+        "test_load_map_image_name_with_nul_is_a_map_error",
+        message="embedded null byte",
     ),
     KnownDefect(
         "carmen-infinite-count",
@@ -160,6 +170,8 @@ def known_defect(exc: BaseException) -> KnownDefect | None:
             if defect.error != qualified:
                 continue
         elif not isinstance(exc, defect.error):
+            continue
+        if defect.message and not re.search(defect.message, str(exc)):
             continue
         for frame in reversed(frames):  # innermost first
             path = frame.filename.replace(os.sep, "/")

@@ -173,6 +173,20 @@ def test_load_map_yaml_not_utf8_is_a_map_error(tmp_path: Path) -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=ValueError,
+    reason="runtime.replay.load_map: an image name with a NUL byte makes open() raise "
+    "ValueError('embedded null byte'), not OSError (fuzz/crashes/map-crash-85909f94…); "
+    "catch ValueError there too, or reject control characters in parse_map_yaml's image",
+)
+def test_load_map_image_name_with_nul_is_a_map_error(tmp_path: Path) -> None:
+    path = tmp_path / "lab.yaml"
+    path.write_bytes(b"image: lab\0.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
+    with pytest.raises(MapError, match=r"lab\.yaml"):
+        load_map(path)
+
+
+@pytest.mark.xfail(
+    strict=True,
     raises=OverflowError,
     reason="runtime.carmen._Fields.count: int(value) of an infinite count ('FLASER inf …') "
     "raises OverflowError before the range check; test math.isfinite first",
