@@ -55,7 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar=("SCAN", "DX", "DY"),
         help="at scan index SCAN move the filter's belief by DX, DY metres (kidnapping test)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the filter (default 0)")
+    p.add_argument(
+        "--seed", type=int, help="seed of the filter (default: [amcl] random_seed, else 0)"
+    )
     p.add_argument("--max-lines", type=int, metavar="N", help="read only the first N log lines")
     p.add_argument(
         "--json", required=True, metavar="OUT", help="write the result here ('-': stdout)"
@@ -105,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     if args.boxes:
         if not len(logged):
             raise replay.LogFormatError(f"{args.log}: --boxes needs laser lines with poses")
-        boxes = replay.place_boxes(grid, logged, args.boxes, np.random.default_rng(args.seed + 1))
+        box_rng = np.random.default_rng((args.seed or 0) + 1)
+        boxes = replay.place_boxes(grid, logged, args.boxes, box_rng)
         log = replay.inject_boxes(log, boxes)
     noise = None
     if args.odom_noise is not None:
@@ -118,11 +121,12 @@ def run(args: argparse.Namespace) -> int:
     if args.kidnap is not None:
         kidnap = replay.Kidnap(int(args.kidnap[0]), (args.kidnap[1], args.kidnap[2], 0.0))
     params = cfg.get(AmclParams)
+    seed = args.seed if args.seed is not None else max(params.random_seed, 0)
     result = replay.replay(
         log,
         grid,
         params,
-        np.random.default_rng(args.seed),
+        np.random.default_rng(seed),
         initial_pose=initial,
         global_start=args.global_start,
         odom_source=args.odom_source,
