@@ -115,7 +115,12 @@ class AmclParams:
     alpha1: float = key(0.2, "rotation noise from rotation (odom_alpha1)", minimum=0.0)
     alpha2: float = key(0.2, "rotation noise from translation (odom_alpha2)", minimum=0.0)
     alpha3: float = key(0.2, "translation noise from translation (odom_alpha3)", minimum=0.0)
-    alpha4: float = key(0.2, "translation noise from rotation (odom_alpha4)", minimum=0.0)
+    alpha4: float = key(
+        0.05,
+        "translation noise from rotation (odom_alpha4; Nav2: 0.2, which spreads the cloud "
+        "by a metre when odometry reports a sideways jump)",
+        minimum=0.0,
+    )
     initial_pose_sigma: tuple[float, float, float] = key(
         (0.5, 0.5, 15.0), "std of the initial particle cloud: x, y, yaw", unit="m, m, deg"
     )
@@ -126,7 +131,7 @@ class AmclParams:
         minimum=0.01,
     )
     cluster_keep_ratio: float = key(
-        0.1,
+        0.02,
         "the cluster of the previous estimate stays the answer while it holds at least this "
         "share of the heaviest cluster's weight (0: always the heaviest)",
         minimum=0.0,
