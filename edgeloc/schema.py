@@ -172,7 +172,10 @@ def _coerce_type(name: str, tp: Any, value: Any) -> Any:
         raise Invalid(name, f"expected {type_name(tp)}, got {type(value).__name__} {value!r}")
     if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:  # a TOML integer beyond the float range
+                raise Invalid(name, f"{value} is out of range for a number") from None
     elif tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value

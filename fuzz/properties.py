@@ -67,27 +67,6 @@ class KnownDefect:
 
 KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
     KnownDefect(
-        "config-float-overflow",
-        OverflowError,
-        "edgeloc/schema.py",
-        "_coerce_type",
-        "test_config_huge_int_for_float_key_is_a_config_error",
-    ),
-    KnownDefect(  # config.read_toml and world.load_world catch only TOMLDecodeError
-        "toml-file-not-utf8",
-        UnicodeDecodeError,
-        "tomllib/_parser.py",
-        "load",
-        "test_config_file_not_utf8_is_a_config_error",
-    ),
-    KnownDefect(  # tomllib recurses once per nesting level of arrays / inline tables
-        "toml-deep-nesting",
-        RecursionError,
-        "tomllib/_parser.py",
-        "",
-        "test_config_deeply_nested_value_is_a_config_error",
-    ),
-    KnownDefect(
         "map-huge-int",
         OverflowError,
         "edgeloc/core/map.py",
@@ -129,27 +108,6 @@ KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
         "edgeloc/runtime/carmen.py",
         "_open_text",
         "test_carmen_corrupt_gzip_is_a_log_format_error",
-    ),
-    KnownDefect(  # float() of a JSON integer beyond float range; only Key/Type/ValueError
-        "pose-huge-int",  # are caught
-        OverflowError,
-        "edgeloc/runtime/pose_store.py",
-        "parse",
-        "test_pose_file_huge_integer_is_ignored",
-    ),
-    KnownDefect(  # json.loads recurses per nesting level
-        "pose-deep-nesting",
-        RecursionError,
-        "edgeloc/runtime/pose_store.py",
-        "parse",
-        "test_pose_file_deeply_nested_is_ignored",
-    ),
-    KnownDefect(
-        "fakenect-index-not-ascii",
-        UnicodeDecodeError,
-        "edgeloc/drivers/kinect_recording.py",
-        "__init__",
-        "test_fakenect_index_not_ascii_is_a_log_format_error",
     ),
 )
 

@@ -50,12 +50,6 @@ MAP_YAML = "image: lab.pgm\nresolution: {res}\norigin: [{x}, 0.0, 0.0]\n"
 # ------------------------------------------------------------------ open defects (xfail)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="schema._coerce_type: float(value) on a TOML integer beyond float range raises "
-    "OverflowError; catch it and raise Invalid(name, 'out of range')",
-)
 def test_config_huge_int_for_float_key_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "edgeloc.toml"
     path.write_text("[vision]\ncode_size_m = 1" + "0" * 400 + "\n")
@@ -63,12 +57,6 @@ def test_config_huge_int_for_float_key_is_a_config_error(tmp_path: Path) -> None
         config.check_file(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=UnicodeDecodeError,
-    reason="config.read_toml catches TOMLDecodeError but tomllib.load raises "
-    "UnicodeDecodeError for a file that is not UTF-8; catch it (ValueError) as 'not UTF-8'",
-)
 def test_config_file_not_utf8_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "edgeloc.toml"
     path.write_bytes(b"[log]\n# caf\xe9 (Latin-1)\n")
@@ -76,12 +64,6 @@ def test_config_file_not_utf8_is_a_config_error(tmp_path: Path) -> None:
         config.check_file(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=UnicodeDecodeError,
-    reason="sim.world.load_world has the same gap as config.read_toml: a non-UTF-8 world "
-    "file raises UnicodeDecodeError instead of ConfigError",
-)
 def test_world_file_not_utf8_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "w.toml"
     path.write_bytes(b'[world]\nname = "caf\xe9"\n')
@@ -89,12 +71,6 @@ def test_world_file_not_utf8_is_a_config_error(tmp_path: Path) -> None:
         load_world(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RecursionError,
-    reason="tomllib recurses once per '[' / '{' level; config.read_toml (and env_layer, "
-    "load_world) let the RecursionError out; catch RecursionError next to TOMLDecodeError",
-)
 def test_config_deeply_nested_value_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "edgeloc.toml"
     path.write_text("[log]\nlevel = " + "[" * 3000 + "\n")
@@ -102,22 +78,11 @@ def test_config_deeply_nested_value_is_a_config_error(tmp_path: Path) -> None:
         config.check_file(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RecursionError,
-    reason="config.env_layer: tomllib.loads raises RecursionError on a deeply nested value; "
-    "the documented rule is that a value that is not a TOML literal is a plain string",
-)
 def test_config_env_deeply_nested_value_is_a_plain_string() -> None:
     layer = config.env_layer({"EDGELOC_LOG__LEVEL": "[" * 3000})
     assert layer.values == {"log": {"level": "[" * 3000}}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RecursionError,
-    reason="sim.world.load_world: RecursionError from tomllib on deep nesting escapes",
-)
 def test_world_deeply_nested_value_is_a_config_error(tmp_path: Path) -> None:
     path = tmp_path / "w.toml"
     path.write_text("x = " + "{a = " * 3000 + "\n")
@@ -211,12 +176,6 @@ def test_carmen_corrupt_gzip_is_a_log_format_error(tmp_path: Path) -> None:
         carmen.read_log(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=UnicodeDecodeError,
-    reason="drivers.kinect_recording.Recording: INDEX.txt bytes.decode('ascii') raises "
-    "UnicodeDecodeError for a non-ASCII byte; raise LogFormatError naming INDEX.txt",
-)
 def test_fakenect_index_not_ascii_is_a_log_format_error(tmp_path: Path) -> None:
     (tmp_path / rec.INDEX).write_bytes(b"d-1.000000-5.pgm\n\xe9\n")
     with pytest.raises(LogFormatError, match="INDEX"):
@@ -230,36 +189,17 @@ POSE = (
 COV = "[0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001]"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="runtime.pose_store.parse: float() of a JSON integer beyond float range raises "
-    "OverflowError, which neither parse nor PoseStore.load catches, so start-up dies on "
-    "such a file; catch OverflowError next to KeyError/TypeError/ValueError",
-)
 def test_pose_file_huge_integer_is_ignored(tmp_path: Path) -> None:
     (tmp_path / pose_store.FILE_NAME).write_text(POSE.replace("X", "1" + "0" * 400).replace(
         "COV", COV))  # fmt: skip
     assert pose_store.PoseStore(tmp_path, "ab").load() is None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RecursionError,
-    reason="runtime.pose_store.parse: json.loads raises RecursionError on deeply nested "
-    "arrays, which PoseStore.load does not catch; catch RecursionError in parse",
-)
 def test_pose_file_deeply_nested_is_ignored(tmp_path: Path) -> None:
     (tmp_path / pose_store.FILE_NAME).write_text("[" * 100_000)
     assert pose_store.PoseStore(tmp_path, "ab").load() is None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="runtime.pose_store.parse iterates data['covariance'] without checking it is a "
-    "list, so the string '111111111' is read as nine 1.0 values and the pose is trusted; "
-    "require isinstance(list) and len 9 before converting",
-)
 def test_pose_file_string_covariance_is_rejected() -> None:
     with pytest.raises(ValueError, match="covariance"):
         pose_store.parse(POSE.replace("X", "1.0").replace("COV", '"111111111"'))

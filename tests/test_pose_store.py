@@ -104,7 +104,10 @@ def test_replace_is_atomic_under_kill(tmp_path):
     assert proc.stdout.readline() == b"go\n"
     import time
 
-    time.sleep(0.3)
+    deadline = time.monotonic() + 30
+    while not (tmp_path / "pose.json.prev").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)  # a loaded machine may take a while for the first writes
+    time.sleep(0.05)  # now kill it in the middle of its write loop
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     proc.stdout.close()

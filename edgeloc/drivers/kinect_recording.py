@@ -171,7 +171,11 @@ class Recording:
             raise LogFormatError(f"{index}: {exc.strerror}") from exc
         if b"\r" in text:
             raise LogFormatError(f"{index}: contains '\\r' (fakenect would exit on it)")
-        self.entries = tuple(parse_entry(line) for line in text.decode("ascii").splitlines())
+        try:
+            lines = text.decode("ascii").splitlines()
+        except UnicodeDecodeError as exc:
+            raise LogFormatError(f"{index}: not ASCII text (byte {exc.start})") from exc
+        self.entries = tuple(parse_entry(line) for line in lines)
 
     def of_kind(self, kind: str) -> list[Entry]:
         return [e for e in self.entries if e.kind == kind]

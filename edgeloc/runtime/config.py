@@ -117,6 +117,10 @@ def read_toml(path: Path) -> Layer:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a TOML file?") from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from exc
     for name, table in data.items():
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: {name}: top-level keys must be [sections]")
@@ -136,7 +140,7 @@ def env_layer(environ: Mapping[str, str]) -> Layer:
         sect, _, k = name[len(ENV_PREFIX) :].partition("__")
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
+        except (tomllib.TOMLDecodeError, RecursionError):
             value = raw
         values.setdefault(sect.lower(), {})[k.lower()] = value
     return Layer("environment", values)

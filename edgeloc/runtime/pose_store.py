@@ -1,8 +1,9 @@
 """The last good pose on flash: atomic, validated, rarely written.
 
 Write path: JSON to a temp file in the same directory, flush, ``fsync``, keep the previous
-file as ``pose.json.prev``, ``os.replace`` the new one in, then ``fsync`` the directory (a
-rename is only durable once its directory is). Nav2 (2026) renames without fsync, so a
+file as ``pose.json.prev`` (through a hard link, so ``pose.json`` never goes missing),
+``os.replace`` the new one in, then ``fsync`` the directory (a rename is only durable once
+its directory is). Nav2 (2026) renames without fsync, so a
 power cut can leave an empty file; this does not.
 
 Rate: at most every ``min_interval_s`` (default 30 s) and only after the robot moved
@@ -104,7 +105,16 @@ class PoseStore:
                 fh.flush()
                 os.fsync(fh.fileno())
             if self.path.exists():
-                os.replace(self.path, self.path.with_name(FILE_NAME + ".prev"))
+                # Keep the previous record through a second name, so pose.json itself
+                # exists at every instant (a rename away would leave a gap a power cut
+                # could hit).
+                prev_tmp = self.path.with_name(f".{FILE_NAME}.prev.tmp")
+                prev_tmp.unlink(missing_ok=True)
+                try:
+                    os.link(self.path, prev_tmp)
+                except OSError:  # no hard links (e.g. vfat): copy instead
+                    prev_tmp.write_bytes(self.path.read_bytes())
+                os.replace(prev_tmp, self.path.with_name(FILE_NAME + ".prev"))
             os.replace(tmp, self.path)
             dir_fd = os.open(self.directory, os.O_RDONLY)
             try:
@@ -145,13 +155,17 @@ def parse(text: str) -> SavedPose:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"not JSON ({exc.msg} at line {exc.lineno})") from exc
+    except RecursionError as exc:
+        raise ValueError("not a pose record (nested too deeply)") from exc
     if not isinstance(data, dict) or data.get("version") != VERSION:
         raise ValueError(f"not a version-{VERSION} pose record")
     try:
         x, y, yaw = (float(data[k]) for k in ("x", "y", "yaw"))
+        if not isinstance(data["covariance"], list):
+            raise TypeError("covariance is not a list")
         cov = np.array([float(v) for v in data["covariance"]], dtype=float)
         sha, wall = str(data["map_sha256"]), float(data["wall_time"])
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"missing or malformed field ({exc})") from exc
     if (
         cov.shape != (9,)

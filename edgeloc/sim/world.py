@@ -381,6 +381,12 @@ def load_world(name_or_path: str | Path, *, changes: Sequence[str] = ()) -> Worl
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}); is it a world file?"
+        ) from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from exc
     world = parse_world(data, source=str(path))
     return world.with_changes(changes) if changes else world
 
