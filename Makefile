@@ -16,8 +16,8 @@ test: bootstrap lint
 	$(PY) -m pytest $(ARGS)
 
 lint: bootstrap
-	$(VENV)/bin/ruff check edgeloc tests
-	$(VENV)/bin/ruff format --check edgeloc tests
+	$(VENV)/bin/ruff check edgeloc tests fuzz
+	$(VENV)/bin/ruff format --check edgeloc tests fuzz
 
 # Coverage-guided fuzzing of every wire codec and parser (atheris), time-boxed:
 # make fuzz ARGS="--seconds 60"
