@@ -22,7 +22,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -99,6 +100,7 @@ class Loop:
         notifier: Notifier | None = None,
         store: PoseStore | None = None,
         perf: Callable[[], float] = time.perf_counter,
+        stage_hook: Callable[[str], None] | None = None,
     ) -> None:
         self.clock = clock
         self.stack = stack
@@ -112,6 +114,7 @@ class Loop:
         self.notifier = notifier
         self.store = store
         self.timer = StageTimer(perf=perf)
+        self.stage_hook = stage_hook  # called as each stage starts (fault injection: delays)
         self.perf = perf
         self.counters = LoopCounters()
         self.period = 1.0 / params.rate_hz
@@ -127,11 +130,18 @@ class Loop:
 
     # ------------------------------------------------------------------ one tick
 
+    @contextmanager
+    def _stage(self, name: str) -> Iterator[None]:
+        with self.timer.stage(name):
+            if self.stage_hook is not None:
+                self.stage_hook(name)
+            yield
+
     def tick(self) -> dict[str, Any]:
         now = self.clock.now()
         started = self.perf()
         self.counters.ticks += 1
-        with self.timer.stage("devices"):
+        with self._stage("devices"):
             odoms: list[OdomSample] = self.base.poll() if self.base else []
             scans: list[ScanSample] = []
             for laser in self.lasers:
@@ -139,7 +149,7 @@ class Loop:
                 if polled:
                     scans.append(polled[-1])  # newest only: older ones are already stale
             frames: list[FrameSample] = self.camera.poll() if self.camera else []
-        with self.timer.stage("amcl"):
+        with self._stage("amcl"):
             for sample in odoms:
                 self.stack.on_odometry(sample)
             if scans:
@@ -152,7 +162,7 @@ class Loop:
         status = self._status(now)
         self._safety(now, status)
         self.record = self._record(now, pose, cov, status)
-        with self.timer.stage("publish"):
+        with self._stage("publish"):
             for sink in self.sinks:
                 sink.publish(self.record)
             if self.store is not None and status["localized"]:
@@ -174,7 +184,7 @@ class Loop:
                 continue
             self._next_camera = frame.t + min_gap
             self.counters.camera_frames += 1
-            with self.timer.stage("vision"):
+            with self._stage("vision"):
                 try:
                     result = self.vision.process(
                         frame.rgb, frame.depth, depth_registered=frame.depth_registered
@@ -183,7 +193,7 @@ class Loop:
                     self.counters.vision_errors += 1
                     log.warning("vision: frame at %.2f s skipped: %s", frame.t, exc)
                     continue
-            with self.timer.stage("fusion"):
+            with self._stage("fusion"):
                 decision = self.stack.on_vision(frame.t, result)
             if getattr(result, "fix", None) is not None:
                 self.counters.fixes += 1

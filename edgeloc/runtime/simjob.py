@@ -37,6 +37,7 @@ class SimOptions:
     max_time_s: float = 3600.0
     wire: bool = False
     wire_faults: dict[str, str] | None = None  # device -> emulator fault query (with wire)
+    stage_hook: Callable[[str], None] | None = None  # Loop stage_hook (injected CPU load)
     vision_mode: str | None = None  # None = [vision] mode
 
 
@@ -79,7 +80,7 @@ class SimReport:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "options": self.options.__dict__,
+            "options": {k: v for k, v in self.options.__dict__.items() if not callable(v)},
             "finished": self.finished,
             "sim_time_s": round(self.sim_time_s, 3),
             "wall_s": round(self.wall_s, 3),
@@ -284,6 +285,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
             math.inf if options.camera == "landmarks" else loop_params.device_stale_s,
         ),
         vision=vision,
+        stage_hook=options.stage_hook,
     )
     if options.wire:
         # Open the slow devices (the SICK's baud scan) before the base, whose odometry
