@@ -25,6 +25,7 @@ from typing import Any, TypeVar
 
 from edgeloc.errors import ConfigError
 from edgeloc.schema import Invalid, SectionSpec, build, coerce, spec_of, type_name
+from edgeloc.tomlfile import read_toml_file
 
 T = TypeVar("T")
 
@@ -108,19 +109,7 @@ def toml_value(value: Any) -> str:
 
 def read_toml(path: Path) -> Layer:
     """Parse one TOML file into a layer (syntax errors name the file and line)."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: no such config file") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a TOML file?") from exc
-    except RecursionError as exc:
-        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from exc
+    data = read_toml_file(path, "config")
     for name, table in data.items():
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: {name}: top-level keys must be [sections]")

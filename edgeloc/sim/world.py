@@ -17,7 +17,6 @@ from __future__ import annotations
 import difflib
 import itertools
 import math
-import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 from edgeloc.core.geometry import se3_from_xyz_rpy
 from edgeloc.core.landmark import decode_payload, encode_payload
 from edgeloc.errors import ConfigError, LandmarkError
+from edgeloc.tomlfile import read_toml_file
 
 Point = tuple[float, float]
 
@@ -372,21 +372,7 @@ def load_world(name_or_path: str | Path, *, changes: Sequence[str] = ()) -> Worl
     from edgeloc.sim import worlds
 
     path = worlds.path_of(name_or_path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: no such world file") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}); is it a world file?"
-        ) from exc
-    except RecursionError as exc:
-        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from exc
+    data = read_toml_file(path, "world")
     world = parse_world(data, source=str(path))
     return world.with_changes(changes) if changes else world
 
