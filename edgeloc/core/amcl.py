@@ -216,9 +216,17 @@ def best_cluster_estimate(
     a short-lived cluster of recovery particles elsewhere does not make the pose jump.
     """
     ij = np.floor(poses[:, :2] * (1.0 / cell))
-    span = ij.max(axis=0) - ij.min(axis=0)
+    lo = ij.min(axis=0)
+    span = ij.max(axis=0) - lo
     if span[0] <= 1 and span[1] <= 1:
-        # Within 2 x 2 cells every occupied cell touches every other: one cluster.
+        single = True  # within 2 x 2 cells every occupied cell touches every other
+    elif span[0] <= 2 and span[1] <= 2:
+        # Within 3 x 3 cells: one cluster if the middle cell is occupied (all touch it).
+        mid = lo + (span == 2)
+        single = bool(np.any((ij[:, 0] == mid[0]) & (ij[:, 1] == mid[1])))
+    else:
+        single = False
+    if single:
         p, w, share, count = poses, weights, 1.0, 1
     else:
         labels, count = cluster_labels(poses[:, :2], cell)
@@ -419,7 +427,8 @@ class Amcl:
         if adaptive:  # KLD keeps a prefix: it must be a random subsample, not sorted
             idx = idx[self.rng.permutation(n_max)]
         candidates = self.particles[idx]
-        n_random = int(self.rng.binomial(n_max, self.random_fraction))
+        share = self.random_fraction
+        n_random = int(self.rng.binomial(n_max, share)) if share > 0 else 0
         if n_random:
             slots = self.rng.choice(n_max, n_random, replace=False)
             candidates[slots] = self._recovery_poses(n_random)

@@ -65,13 +65,14 @@ def beam_endpoints(scan: RangeScan, max_beams: int) -> NDArray[np.float32]:
     """``(B, 2)`` end points of the usable subsampled beams, in ``base_link``."""
     idx = subsample_indices(len(scan.ranges), max_beams)
     r = np.asarray(scan.ranges, dtype=np.float64)[idx]
-    a = scan.angle_min + scan.angle_increment * idx
-    ok = np.isfinite(r) & (r < scan.range_max) & (r > scan.range_min)
-    r, a = r[ok], a[ok]
+    ok = (r < scan.range_max) & (r > scan.range_min)  # NaN compares False: dropped too
+    r = r[ok]
     mx, my, myaw = scan.mount
-    ex = mx + r * np.cos(myaw + a)
-    ey = my + r * np.sin(myaw + a)
-    return np.stack([ex, ey], axis=1).astype(np.float32)
+    a = (myaw + scan.angle_min) + scan.angle_increment * idx[ok]
+    out = np.empty((r.size, 2), dtype=np.float32)
+    out[:, 0] = mx + r * np.cos(a)
+    out[:, 1] = my + r * np.sin(a)
+    return out
 
 
 class LikelihoodField:
