@@ -14,11 +14,14 @@ import pytest
 import zxingcpp
 
 from edgeloc.core import qr
+from edgeloc.core.depth import CameraModel
 from edgeloc.core.landmark import encode_payload, encode_signed_payload
 from edgeloc.core.landmark_pose import Reject
+from edgeloc.core.vision import VisionParams, VisionPipeline
 from edgeloc.runtime import forged
 from edgeloc.runtime.config import Layer, defaults, merge
-from edgeloc.runtime.factory import make_vision, sim_camera_model
+from edgeloc.runtime.factory import T_base_camera, make_vision, sim_camera_model
+from edgeloc.runtime.settings.robot import CameraSettings
 from edgeloc.sim.scenario import Scenario
 from edgeloc.sim.world import Landmark, parse_world
 
@@ -146,7 +149,7 @@ def test_malformed_code_is_rejected_by_vision_and_moves_nothing(world, baseline)
 def test_true_kidnapping_next_to_a_genuine_code_recovers(world, baseline):
     row = run("kidnapped", world, baseline)
     assert row.max_error_m > 3.0 or row.recovery_s is not None
-    assert row.recovered and row.recovery_s <= forged.KIDNAP_RECOVERY_S
+    assert row.recovered and row.recovery_after_fix_s <= forged.KIDNAP_RECOVERY_S
     assert row.decisions.get("reset", 0) >= 1
     assert row.passed
 
@@ -203,12 +206,25 @@ def test_signed_code_is_accepted_with_the_site_key_and_refused_without(world, tm
     assert (signed, Reject.PAYLOAD) in {(r.payload, r.reason) for r in res.rejections}
 
 
+def test_pipeline_requiring_signed_codes_refuses_v1_codes(world, tmp_path):
+    f, signed, v1 = two_code_frame(world)
+    cfg = defaults()
+    camera = CameraModel.from_settings(cfg.get(CameraSettings))
+    pipe = VisionPipeline(
+        VisionParams(), camera, T_base_camera(cfg), site_key=KEY, require_signed=True
+    )
+    res = pipe.process(f.rgb, f.depth_raw)
+    assert {o.detection.payload for o in res.observations} == {signed}
+    assert [(r.payload, r.reason) for r in res.rejections] == [(v1, Reject.PAYLOAD)]
+    assert "unsigned" in res.rejections[0].detail
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="defect: [landmarks] require_signed is not enforced; the vision pipeline "
-    "accepts v1 codes whenever they decode (needs VisionPipeline(require_signed=...))",
+    reason="defect: factory.make_vision does not pass [landmarks] require_signed to "
+    "VisionPipeline(require_signed=...), so the runtime still accepts v1 codes",
 )
-def test_require_signed_refuses_v1_codes(world, tmp_path):
+def test_require_signed_config_refuses_v1_codes(world, tmp_path):
     f, signed, v1 = two_code_frame(world)
     res = make_vision(key_config(tmp_path, require_signed=True)).process(f.rgb, f.depth_raw)
     assert {o.detection.payload for o in res.observations} == {signed}

@@ -215,12 +215,14 @@ class VisionPipeline:
         T_base_camera: NDArray[np.float64],
         *,
         site_key: bytes | None = None,
+        require_signed: bool = False,
         backend: str = "auto",
     ) -> None:
         self.params = params
         self.camera = camera
         self.T_base_camera = np.asarray(T_base_camera, dtype=np.float64)
         self.site_key = site_key
+        self.require_signed = require_signed  # [landmarks]: refuse every v1 (unsigned) code
         self._decode = qr.decoder(backend)
         self._geometry = params.geometry_limits()
         self._fix_limits = params.fix_limits()
@@ -431,6 +433,11 @@ class VisionPipeline:
                 landmark = decode_payload(det.payload, self.site_key)
             except LandmarkError as exc:
                 rejections.append(Rejection(det.payload, Reject.PAYLOAD, str(exc)))
+                continue
+            if self.require_signed and not landmark.signed:
+                rejections.append(
+                    Rejection(det.payload, Reject.PAYLOAD, "unsigned code; only signed ones count")
+                )
                 continue
             if det.mirrored:
                 rejections.append(

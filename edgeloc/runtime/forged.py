@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from edgeloc.core.geometry import angle_diff
-from edgeloc.core.landmark import encode_payload, encode_signed_payload
+from edgeloc.core.landmark import encode_payload
 from edgeloc.runtime.config import Config
 from edgeloc.sim.world import Landmark, World, point_in_polygon
 
@@ -142,7 +142,7 @@ class Site:
     rogue_xy: tuple[float, float]
     genuine: int
     kidnap_after_stop: int = 1
-    kidnap_offset: tuple[float, float] = (0.5, 0.0)  # from the genuine code, robot frame x/y
+    kidnap_offset: tuple[float, float] = (-0.5, 0.0)  # from the genuine code, map x/y
 
 
 @dataclass(frozen=True)
@@ -229,24 +229,6 @@ def _kidnap(world: World, site: Site, stop_time: Callable[[int], float]) -> Setu
     return Setup(world, events=((t, Kidnap(pose)),), kidnap=pose)
 
 
-def _signed_required(key: bytes) -> Callable[..., Setup]:
-    def make(world: World, site: Site, _stop_time: Callable[[int], float]) -> Setup:
-        """Every genuine code re-printed signed; the rogue 30 cm code is a valid v1 code."""
-        marks = []
-        grids: dict[int, np.ndarray] = {}
-        for i, lm in enumerate(world.landmarks):
-            x, y, yaw = lm.intended
-            text = encode_signed_payload(x, y, lm.z, 0.0, 0.0, yaw, key)
-            marks.append(replace(lm, payload=text))
-            grids[i] = printed_modules(text)
-        signed = replace(world, landmarks=tuple(marks))
-        x, y = site.rogue_xy
-        setup = _with(signed, _rogue(signed, site, (x + 0.3, y, 0.0), "unsigned"))
-        return replace(setup, grids={**grids, **setup.grids})
-
-    return make
-
-
 CASES: tuple[Case, ...] = (
     Case("claims 5 m away", "valid payload, pose 5 m off", _claiming(5.0, 0.0, 0.0, "far")),
     Case("off by 30 cm", "valid payload, pose 0.3 m off", _claiming(0.3, 0.0, 0.0, "near")),
@@ -258,12 +240,6 @@ CASES: tuple[Case, ...] = (
     Case("moved 0.5 m", "genuine code moved after installation", _moved, "moved"),
     Case("kidnapped", "carried next to a genuine code", _kidnap, "kidnap"),
 )
-
-
-def signed_case(key: bytes) -> Case:
-    """A v1 code 30 cm off at a site whose genuine codes are signed (run it with
-    ``[landmarks] require_signed`` and the key: the v1 code must be refused)."""
-    return Case("unsigned at signed site", "v1 code 0.3 m off", _signed_required(key))
 
 
 # --------------------------------------------------------------------------- running
@@ -329,6 +305,7 @@ class Trace:
     true: np.ndarray  # (N, 3)
     est: np.ndarray  # (N, 3)
     watched_in_view: np.ndarray  # (N,) bool
+    fixed: np.ndarray  # (N,) bool: a landmark fix reached the fusion in this tick
     decisions: dict[str, int]  # whole run
     watched_decisions: dict[str, int]  # ticks with a watched code in view (or just before)
     rejections: dict[str, int]
@@ -383,6 +360,8 @@ def run_case(
     run.loop.vision = vision
     rows: list[tuple[float, ...]] = []
     flags: list[bool] = []
+    fixed: list[bool] = []
+    fixes_before = 0
     watched_decisions: Counter[str] = Counter()
     before: Counter[str] = Counter()
     seen_prev = False
@@ -397,6 +376,8 @@ def run_case(
             before, seen_prev = now_counts, seen
             rows.append((sc.now, *map(float, sc.true_pose), *record["pose"]))
             flags.append(seen)
+            fixed.append(run.loop.counters.fixes > fixes_before)
+            fixes_before = run.loop.counters.fixes
             if sc.route_done or (stops is not None and len(sc.stops) >= stops):
                 break
             run.loop.rate.wait()
@@ -409,6 +390,7 @@ def run_case(
         true=data[:, 1:4],
         est=data[:, 4:7],
         watched_in_view=np.array(flags, bool),
+        fixed=np.array(fixed, bool),
         decisions=dict(run.loop.counters.decisions),
         watched_decisions=dict(watched_decisions),
         rejections=dict(vision.rejections) if vision else {},
@@ -440,6 +422,7 @@ class Row:
     baseline_max_error_m: float
     recovered: bool
     recovery_s: float | None  # kidnap: time from the kidnap to a lasting recovery
+    recovery_after_fix_s: float | None  # kidnap: the same from the first landmark fix after it
     passed: bool
 
     def to_json(self) -> dict[str, Any]:
@@ -489,6 +472,7 @@ def judge(
         round(float(np.max(base_err[window], initial=0.0)), 4),
         recovered,
         None,
+        None,
         passed=bool(sighted.size) and dev <= noise_m and dev_deg <= noise_deg and recovered,
     )
 
@@ -507,6 +491,11 @@ def _judge_kidnap(
             recovery = float(trace.t[k] - at)
             break
     window = slice(int(after[0]) if after.size else len(err), len(err))
+    fixes = np.flatnonzero(trace.fixed & (trace.t >= at))
+    first_fix = float(trace.t[fixes[0]] - at) if fixes.size else None
+    after_fix = None
+    if recovery is not None and first_fix is not None:
+        after_fix = max(0.0, recovery - first_fix)
     return Row(
         case.name,
         seed,
@@ -521,11 +510,12 @@ def _judge_kidnap(
         round(float(np.max(base_err[: len(err)][window], initial=0.0)), 4),
         recovery is not None,
         None if recovery is None else round(recovery, 2),
-        passed=recovery is not None and recovery <= KIDNAP_RECOVERY_S,
+        None if after_fix is None else round(after_fix, 2),
+        passed=after_fix is not None and after_fix <= KIDNAP_RECOVERY_S,
     )
 
 
-KIDNAP_RECOVERY_S = 5.0  # "within a few seconds once genuine codes are seen"
+KIDNAP_RECOVERY_S = 3.0  # "within a few seconds once genuine codes are seen"
 EXTRA_TIME_S = 30.0  # a case may run this much longer than its baseline
 
 
@@ -539,14 +529,9 @@ def run_matrix(
     stops: int | None = None,
     camera_hz: float = 30.0,
     progress: Callable[[Row], None] | None = None,
-    case_cfg: Mapping[str, Config] | None = None,
     candidate: bool = False,
 ) -> list[Row]:
-    """Every case for every seed against that seed's baseline; one :class:`Row` each.
-
-    ``case_cfg`` gives a case (by name) its own config, e.g. ``require_signed`` for the
-    signed-site case; its baseline is then the same world without the rogue code, signed.
-    """
+    """Every case for every seed against that seed's baseline; one :class:`Row` each."""
     rows = []
     for seed in seeds:
         kw: dict[str, Any] = {
@@ -565,31 +550,21 @@ def run_matrix(
 
         for case in cases:
             setup = case.make(world, site, stop_time)
-            c = (case_cfg or {}).get(case.name, cfg)
-            base = baseline
-            if c is not cfg:  # different world printing: its own baseline
-                clean = replace(setup, world=_without(setup), events=(), watched=())
-                base = run_case(c, clean, **kw)
-            row = judge(case, seed, run_case(c, setup, **kw), base, setup)
+            row = judge(case, seed, run_case(cfg, setup, **kw), baseline, setup)
             rows.append(row)
             if progress is not None:
                 progress(row)
     return rows
 
 
-def _without(setup: Setup) -> World:
-    """The setup's world without its watched (added) codes."""
-    w = setup.world
-    keep = tuple(lm for i, lm in enumerate(w.landmarks) if i not in setup.watched)
-    return replace(w, landmarks=keep)
-
-
 def default_site(world: World) -> Site:
-    """For the built-in default world: the rogue over stop 3 (the crossing at 11.75, 6.0,
-    ~4 m from the nearest genuine code), the moved/kidnap code H1 in the south corridor."""
+    """For the built-in default world: the rogue 0.7 m short of stop 3 (11.75, 6.0), ~3.5 m
+    from the nearest genuine code and clear of the light there; the moved code and the
+    kidnap target H1 in the south corridor (after the second stop, 16.5 2.75, the robot is
+    carried 2 m along the corridor, where it looks much the same to the lasers)."""
     names = [lm.name for lm in world.landmarks]
     genuine = names.index("H1") if "H1" in names else 0
-    return Site(rogue_xy=(11.75, 6.0), genuine=genuine, kidnap_after_stop=1)
+    return Site(rogue_xy=(11.75, 5.3), genuine=genuine, kidnap_after_stop=1)
 
 
 # --------------------------------------------------------------------------- table
@@ -599,7 +574,7 @@ def format_table(rows: Sequence[Row]) -> str:
     """A fixed-width text table of the matrix."""
     head = (
         f"{'case':<18}{'seed':>5}{'seen s':>7}  {'vision rejections':<19}{'fusion decisions':<36}"
-        f"{'used':>5}{'dev cm':>8}{'dev °':>7}{'max cm':>8}{'base cm':>8}{'recovered':>11}"
+        f"{'used':>5}{'dev cm':>8}{'dev °':>7}{'max cm':>8}{'base cm':>8}{'recovered':>20}"
         f"{'ok':>5}"
     )
     lines = [head, "-" * len(head)]
@@ -611,9 +586,11 @@ def format_table(rows: Sequence[Row]) -> str:
         rec = "yes" if r.recovered else "NO"
         if r.recovery_s is not None:
             rec += f" {r.recovery_s:.1f}s"
+        if r.recovery_after_fix_s is not None:
+            rec += f" (fix+{r.recovery_after_fix_s:.1f})"
         lines.append(
             f"{r.case:<18}{r.seed:>5}{r.seen_s:>7.1f}  {rej:<19}{dec:<36}{r.code_used:>5}"
             f"{dev:>8}{dev_deg:>7}{r.max_error_m * 100:>8.1f}{r.baseline_max_error_m * 100:>8.1f}"
-            f"{rec:>11}{'yes' if r.passed else 'NO':>5}"
+            f"{rec:>20}{'yes' if r.passed else 'NO':>5}"
         )
     return "\n".join(lines)

@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs=2,
         type=float,
         metavar=("X", "Y"),
-        help="where the rogue codes hang (default world: over stop 3, 11.75 6.0)",
+        help="where the rogue codes hang (default world: 11.75 5.3, short of stop 3)",
     )
     p.add_argument(
         "--genuine", help="name of the genuine landmark to move / kidnap to (default H1)"
