@@ -18,9 +18,11 @@ must stay within the normal landmark noise. Rejections are counted twice: by the
 pipeline (payload, mirror image, plausibility, disagreeing codes) and by the fusion policy
 (its decision counts).
 
-Codes are printed by :class:`PrintingRenderer`, the simulator's camera renderer with one
+Codes are printed by :func:`printing_renderer`, the simulator's camera renderer with one
 extension: a code may carry any module grid (a URL's QR code, a mirrored print, a 25 x 25
-signed code), where the stock renderer only prints valid 21 x 21 landmark payloads.
+signed code), where the stock renderer only prints valid 21 x 21 landmark payloads. It
+reaches into the renderer's private sheet layout; a public ``CeilingCode.modules`` in
+:mod:`edgeloc.sim.camera` would replace it (requested).
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ def _sheet_from_modules(code: Any, modules: np.ndarray) -> Any:
 def printing_renderer(scene: Any, model: Any, seed: int, grids: Grids) -> Any:
     """A :class:`~edgeloc.sim.camera.CameraRenderer` of ``scene`` that prints ``grids[i]``
     for code ``i`` (any text, mirror-image, signed v2) instead of its payload's QR code."""
-    from edgeloc.sim.camera import CameraRenderer, CeilingScene
+    from edgeloc.sim.camera import CameraRenderer, CeilingScene, _spheres
 
     class PrintingRenderer(CameraRenderer):
         def __init__(self) -> None:
@@ -114,12 +116,6 @@ def printing_renderer(scene: Any, model: Any, seed: int, grids: Grids) -> Any:
             self.scene = scene
             for i, grid in grids.items():
                 self._sheets[i] = _sheet_from_modules(scene.codes[i], grid)
-            self._sheets = [
-                sh if i in grids else replace(sh, code=scene.codes[i])
-                for i, sh in enumerate(self._sheets)
-            ]
-            from edgeloc.sim.camera import _spheres
-
             self._code_spheres = _spheres(
                 [
                     sh.outline @ sh.code.T_map_landmark[:3, :3].T + sh.code.T_map_landmark[:3, 3]
