@@ -116,7 +116,7 @@ class AmclParams:
     alpha2: float = key(0.2, "rotation noise from translation (odom_alpha2)", minimum=0.0)
     alpha3: float = key(0.2, "translation noise from translation (odom_alpha3)", minimum=0.0)
     alpha4: float = key(
-        0.05,
+        0.02,
         "translation noise from rotation (odom_alpha4; Nav2: 0.2, which spreads the cloud "
         "by a metre when odometry reports a sideways jump)",
         minimum=0.0,
