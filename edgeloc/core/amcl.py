@@ -276,7 +276,7 @@ def sample_free_poses(grid: OccupancyMap, n: int, rng: np.random.Generator) -> A
 def gaussian_poses(mean: ArrayLike, cov: ArrayLike, n: int, rng: np.random.Generator) -> Array:
     """``n`` poses from a Gaussian (yaw wrapped)."""
     m = np.asarray(mean, dtype=np.float64)
-    c = np.asarray(cov, dtype=np.float64)
+    c = np.asarray(cov, dtype=np.float64) + 1e-12 * np.eye(3)  # a zero spread stays valid
     poses = rng.multivariate_normal(m, c, size=n, method="cholesky")
     poses[:, 2] = wrap_angle(poses[:, 2])
     return poses
