@@ -20,8 +20,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from edgeloc.core.geometry import wrap_angle
-
 # Below this translation the heading of travel is meaningless (Nav2 uses 1 cm too).
 MIN_TRANSLATION = 0.01
 
@@ -72,12 +70,22 @@ def sample_motion(
     s1, st, s2 = noise_std(rot1, trans, rot2, alphas)
     n = p.shape[0]
     noise = rng.standard_normal((3, n))
-    rot1_hat = rot1 - s1 * noise[0]
-    trans_hat = trans - st * noise[1]
-    rot2_hat = rot2 - s2 * noise[2]
-    heading = p[:, 2] + rot1_hat
+    # In place on the noise rows: heading of travel, travelled distance, final turn.
+    heading = noise[0]
+    heading *= -s1
+    heading += p[:, 2]
+    heading += rot1
+    trans_hat = noise[1]
+    trans_hat *= -st
+    trans_hat += trans
     out = np.empty_like(p)
     out[:, 0] = p[:, 0] + trans_hat * np.cos(heading)
     out[:, 1] = p[:, 1] + trans_hat * np.sin(heading)
-    out[:, 2] = wrap_angle(heading + rot2_hat)
+    turn = noise[2]
+    turn *= -s2
+    turn += heading
+    turn += rot2 + math.pi
+    np.remainder(turn, 2.0 * math.pi, out=turn)
+    turn -= math.pi  # wrapped into [-pi, pi), as geometry.wrap_angle
+    out[:, 2] = turn
     return out
