@@ -30,7 +30,6 @@ import re
 import tempfile
 import tomllib
 import traceback
-import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,51 +64,7 @@ class KnownDefect:
     message: str = ""  # a regular expression the error message must match, if given
 
 
-KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
-    KnownDefect(
-        "map-huge-int",
-        OverflowError,
-        "edgeloc/core/map.py",
-        "",
-        "test_map_yaml_huge_integer_is_a_map_error",
-    ),
-    KnownDefect(  # cv2.imdecode asserts on an empty buffer
-        "map-empty-image",
-        "cv2.error",
-        "edgeloc/core/map.py",
-        "decode_image",
-        "test_map_empty_image_file_is_a_map_error",
-    ),
-    KnownDefect(  # load_map reads the YAML with read_text and catches only OSError
-        "map-yaml-not-utf8",
-        UnicodeDecodeError,
-        "edgeloc/runtime/replay.py",
-        "load_map",
-        "test_load_map_yaml_not_utf8_is_a_map_error",
-    ),
-    KnownDefect(  # open() raises ValueError (not OSError) for a path with a NUL byte
-        "map-image-name-nul",
-        ValueError,
-        "edgeloc/runtime/replay.py",
-        "load_map",
-        "test_load_map_image_name_with_nul_is_a_map_error",
-        message="embedded null byte",
-    ),
-    KnownDefect(
-        "carmen-infinite-count",
-        OverflowError,
-        "edgeloc/runtime/carmen.py",
-        "count",
-        "test_carmen_infinite_count_is_a_log_format_error",
-    ),
-    KnownDefect(  # _open_text catches OSError/EOFError, but corrupt deflate is zlib.error
-        "carmen-corrupt-gzip",
-        zlib.error,
-        "edgeloc/runtime/carmen.py",
-        "_open_text",
-        "test_carmen_corrupt_gzip_is_a_log_format_error",
-    ),
-)
+KNOWN_DEFECTS: tuple[KnownDefect, ...] = ()
 
 
 def strict() -> bool:

@@ -1,6 +1,6 @@
 """Every crasher the fuzzers found, as a test.
 
-Defects in the parsers are ``xfail(strict=True)`` until fixed (the fix belongs to the
+Defects in the parsers were ``xfail(strict=True)`` until fixed (the fix belongs to the
 module's owner; the reason says what is wrong and where): a fixed defect then fails here
 as XPASS, the reminder to drop its entry from ``KNOWN_DEFECTS`` in ``fuzz/properties.py``
 and the marker below. Crashers that were mistakes in a harness's own invariant are kept as
@@ -13,11 +13,9 @@ import base64
 import gzip
 import importlib.util
 import sys
-import zlib
 from pathlib import Path
 from typing import Any
 
-import cv2
 import pytest
 
 from edgeloc.core import map as grid
@@ -95,12 +93,6 @@ def test_world_deeply_nested_value_is_a_config_error(tmp_path: Path) -> None:
     [MAP_YAML.format(res="1" + "0" * 400, x=0), MAP_YAML.format(res=0.05, x="1" + "0" * 400)],
     ids=["resolution", "origin"],
 )
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="core.map.parse_map_yaml: math.isnan / float() of an integer beyond float range "
-    "raises OverflowError; reject non-finite numbers with MapError",
-)
 def test_map_yaml_huge_integer_is_a_map_error(yaml: str) -> None:
     with pytest.raises(MapError):
         grid.parse_map_yaml(yaml, "lab.yaml")
@@ -112,23 +104,11 @@ def test_map_yaml_huge_integer_is_a_map_error(yaml: str) -> None:
      MAP_YAML.format(res=0.05, x="-inf")],
     ids=["resolution-inf", "origin-nan", "origin-inf"],
 )  # fmt: skip
-@pytest.mark.xfail(
-    strict=True,
-    reason="core.map.parse_map_yaml accepts resolution = inf and NaN/inf origins (only NaN "
-    "is checked, and only for resolution and thresholds): world_to_cell then turns every "
-    "point into garbage cells; require math.isfinite for resolution and origin",
-)
 def test_map_yaml_non_finite_numbers_are_a_map_error(yaml: str) -> None:
     with pytest.raises(MapError):
         grid.parse_map_yaml(yaml, "lab.yaml")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=UnicodeDecodeError,
-    reason="runtime.replay.load_map: read_text(encoding='utf-8') raises UnicodeDecodeError "
-    "(not OSError) for a YAML file that is not UTF-8 (e.g. the PGM passed by mistake)",
-)
 def test_load_map_yaml_not_utf8_is_a_map_error(tmp_path: Path) -> None:
     path = tmp_path / "lab.yaml"
     path.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(8))  # the image given instead of its YAML
@@ -136,13 +116,6 @@ def test_load_map_yaml_not_utf8_is_a_map_error(tmp_path: Path) -> None:
         load_map(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="runtime.replay.load_map: an image name with a NUL byte makes open() raise "
-    "ValueError('embedded null byte'), not OSError (fuzz/crashes/map-crash-85909f94…); "
-    "catch ValueError there too, or reject control characters in parse_map_yaml's image",
-)
 def test_load_map_image_name_with_nul_is_a_map_error(tmp_path: Path) -> None:
     path = tmp_path / "lab.yaml"
     path.write_bytes(b"image: lab\0.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
@@ -150,23 +123,11 @@ def test_load_map_image_name_with_nul_is_a_map_error(tmp_path: Path) -> None:
         load_map(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="runtime.carmen._Fields.count: int(value) of an infinite count ('FLASER inf …') "
-    "raises OverflowError before the range check; test math.isfinite first",
-)
 def test_carmen_infinite_count_is_a_log_format_error() -> None:
     with pytest.raises(LogFormatError, match="num_readings"):
         carmen.parse_lines(["FLASER inf 1.0 2.0 0 0 0 0 0 0 1.0 host 1.0"], "a.log")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=zlib.error,
-    reason="runtime.carmen._open_text catches OSError/EOFError, but a corrupt deflate "
-    "stream in a .gz log raises zlib.error; add zlib.error to the except clause",
-)
 def test_carmen_corrupt_gzip_is_a_log_format_error(tmp_path: Path) -> None:
     data = bytearray(gzip.compress(b"ODOM 1.0 2.0 0.5 0.3 0.1 0 10.5 host 10.6\n" * 20, mtime=0))
     data[20] ^= 0xFF  # inside the deflate stream: "invalid distance too far back"
@@ -205,19 +166,11 @@ def test_pose_file_string_covariance_is_rejected() -> None:
         pose_store.parse(POSE.replace("X", "1.0").replace("COV", '"111111111"'))
 
 
-EMPTY_IMAGE = pytest.mark.xfail(
-    strict=True,
-    raises=cv2.error,
-    reason="core.map.decode_image: cv2.imdecode asserts !buf.empty() and raises cv2.error "
-    "for an empty image file (found by test_fuzz_properties); check `if not data` first",
-)
-
-
 @pytest.mark.parametrize(
-    "data", [pytest.param(b"", marks=EMPTY_IMAGE, id="empty"), pytest.param(b"\x89", id="1-byte")]
+    "data", [pytest.param(b"", id="empty"), pytest.param(b"\x89", id="1-byte")]
 )
 def test_map_empty_image_file_is_a_map_error(data: bytes) -> None:
-    with pytest.raises(MapError, match="cannot decode"):
+    with pytest.raises(MapError, match=r"empty|cannot decode"):
         grid.decode_image(data, "lab.pgm")
 
 

@@ -85,11 +85,19 @@ def parse_map_yaml(text: str, source: str = "<map yaml>") -> MapMetadata:
         if name not in raw:
             raise MapError(f"{source}: {name}: missing required key")
 
-    def number(name: str, default: float) -> float:
-        value = raw.get(name, default)
-        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+    def finite(name: str, value: object) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
             raise MapError(f"{source}: {name}: expected a number, got {value!r}")
-        return float(value)
+        try:
+            out = float(value)
+        except OverflowError:
+            raise MapError(f"{source}: {name}: {value} is out of range") from None
+        if not math.isfinite(out):
+            raise MapError(f"{source}: {name}: must be finite, got {value!r}")
+        return out
+
+    def number(name: str, default: float) -> float:
+        return finite(name, raw.get(name, default))
 
     image = raw["image"]
     if not isinstance(image, str) or not image:
@@ -100,8 +108,7 @@ def parse_map_yaml(text: str, source: str = "<map yaml>") -> MapMetadata:
     origin = raw["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
         raise MapError(f"{source}: origin: expected [x, y, yaw] (3 numbers), got {origin!r}")
-    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin):
-        raise MapError(f"{source}: origin: expected numbers, got {origin!r}")
+    origin = [finite("origin", v) for v in origin]
     negate = raw.get("negate", 0)
     if negate in (0, 1, "true", "false", "True", "False"):
         negate = negate in (1, "true", "True")
@@ -146,6 +153,8 @@ def decode_image(data: bytes, source: str = "<map image>") -> NDArray[np.uint8]:
     """Decode PGM/PNG bytes to ``(H, W)`` grey or ``(H, W, 2|4)`` with alpha, uint8."""
     import cv2
 
+    if not data:
+        raise MapError(f"{source}: image: the file is empty")
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise MapError(f"{source}: image: cannot decode (not a PGM/PNG image)")

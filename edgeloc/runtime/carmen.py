@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import zlib
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -123,7 +124,7 @@ class _Fields:
 
     def count(self, what: str) -> int:
         value = self.num(what)
-        if value < 0 or value != int(value) or value > 100_000:
+        if not math.isfinite(value) or value < 0 or value != int(value) or value > 100_000:
             raise LogFormatError(f"{self.where}: {what}: not a valid count: {value!r}")
         return int(value)
 
@@ -234,7 +235,7 @@ def _open_text(path: Path) -> Iterator[str]:
     try:
         with opener(path, "rt", encoding="ascii", errors="replace") as fh:
             yield from fh
-    except (OSError, EOFError) as exc:
+    except (OSError, EOFError, zlib.error) as exc:
         raise LogFormatError(f"{path}: cannot read ({exc})") from exc
 
 

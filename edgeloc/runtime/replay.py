@@ -53,12 +53,15 @@ def load_map(path: str | Path) -> OccupancyMap:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise MapError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise MapError(f"{p}: not UTF-8 text (byte {exc.start}); is it the map YAML?") from exc
     meta = parse_map_yaml(text, str(p))
     image_path = Path(meta.image) if Path(meta.image).is_absolute() else p.parent / meta.image
     try:
         data = image_path.read_bytes()
-    except OSError as exc:
-        raise MapError(f"{p}: image: cannot read {image_path} ({exc.strerror or exc})") from exc
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the image name
+        reason = getattr(exc, "strerror", None) or exc
+        raise MapError(f"{p}: image: cannot read {image_path} ({reason})") from exc
     return OccupancyMap.from_image(decode_image(data, str(image_path)), meta)
 
 
