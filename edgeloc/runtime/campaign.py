@@ -43,7 +43,7 @@ MATRIX: tuple[tuple[str, str], ...] = (
     ("unplug:base=every20s/1s", "landmarks"),
     ("silent:sick=10s@8", "landmarks"),
     ("silent:sick=6s@8,silent:urg=6s@8", "landmarks"),
-    ("silent:sick=5s@8,silent:urg=5s@8,camera_stall=5s@8", "landmarks"),
+    ("silent:sick=5s@8,silent:urg=5s@8,camera_stall=5s@8", "always"),
     ("silent:odometry=5s@8", "landmarks"),
     ("camera_stall=8s@6", "always"),
     ("nan_depth=0.6", "landmarks"),
