@@ -473,8 +473,11 @@ def soak(
     spec = soak_spec(hours, every_s)
     report = SoakReport(hours, spec)
     report.resources.append({"t": 0.0, "before_build": True, **process_resources()})
+    # Enough laps for any route (a lap takes more than 10 s); the follower holds every
+    # target of every lap, so not absurdly many.
+    laps = int(total / 10.0) + 1
     opts, schedule, _ = faultspec.prepare(
-        spec, SimOptions(seed=seed, laps=100_000, camera="landmarks", max_time_s=total)
+        spec, SimOptions(seed=seed, laps=laps, camera="landmarks", max_time_s=total)
     )
     wall0, cpu0 = time.monotonic(), time.process_time()
     run = build(cfg, opts, world)
