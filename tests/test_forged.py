@@ -229,3 +229,12 @@ def test_require_signed_config_refuses_v1_codes(world, tmp_path):
     res = make_vision(key_config(tmp_path, require_signed=True)).process(f.rgb, f.depth_raw)
     assert {o.detection.payload for o in res.observations} == {signed}
     assert (v1, Reject.PAYLOAD) in {(r.payload, r.reason) for r in res.rejections}
+
+
+def test_command_refuses_unknown_cases_and_landmarks(capsys):
+    from edgeloc.runtime.cli import main
+
+    assert main(["forged", "--case", "nope"]) == 1
+    assert "no case 'nope'; known: claims 5 m away" in capsys.readouterr().err
+    assert main(["forged", "--genuine", "Z9"]) == 1
+    assert "no landmark 'Z9'" in capsys.readouterr().err
