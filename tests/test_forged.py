@@ -154,11 +154,6 @@ def test_true_kidnapping_next_to_a_genuine_code_recovers(world, baseline):
     assert row.passed
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="defect: gated resets AMCL after 3 consecutive agreeing fixes of ONE code "
-    "(fusion.py _reset_evidence); a rogue code 30 cm off pulls the estimate ~30 cm",
-)
 def test_rogue_code_30_cm_off_does_not_move_the_estimate_under_gated(world, baseline):
     row = run("off by 30 cm", world, baseline)
     assert row.deviation_m <= forged.NOISE_M, row
@@ -219,11 +214,6 @@ def test_pipeline_requiring_signed_codes_refuses_v1_codes(world, tmp_path):
     assert "unsigned" in res.rejections[0].detail
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="defect: factory.make_vision does not pass [landmarks] require_signed to "
-    "VisionPipeline(require_signed=...), so the runtime still accepts v1 codes",
-)
 def test_require_signed_config_refuses_v1_codes(world, tmp_path):
     f, signed, v1 = two_code_frame(world)
     res = make_vision(key_config(tmp_path, require_signed=True)).process(f.rgb, f.depth_raw)

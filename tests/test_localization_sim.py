@@ -123,7 +123,7 @@ def _kidnapped(sc: Scenario, at: float, offset: np.ndarray):
 
 def test_recovers_from_a_kidnapping_by_augmented_mcl(world, grid):
     sc = Scenario(world, seed=5)
-    amcl = _amcl(grid, 5, min_particles=500)
+    amcl = _amcl(grid, 5, min_particles=500, recovery_alpha_slow=0.001)  # opt-in
     amcl.reset(sc.true_pose, np.diag([0.01, 0.01, 0.001]))
     est, truth = run(sc, amcl, 90.0, on_step=_kidnapped(sc, 10.0, np.array([3.0, 2.0, 0.5])))
     err = _error(est, truth)

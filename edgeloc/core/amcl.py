@@ -74,9 +74,11 @@ class AmclParams:
     )
     resample_interval: int = key(1, "filter updates between resamplings", minimum=1)
     recovery_alpha_slow: float = key(
-        0.001,
-        "augmented MCL: rate of the long-term fit average; 0 disables recovery (Nav2's default "
-        "0 never recovers from a kidnapping)",
+        0.0,
+        "augmented MCL: rate of the long-term fit average, e.g. 0.001; 0 (default, as Nav2 "
+        "and ROS amcl) disables it: in a rearranged room its random particles won a wrong "
+        "cluster (simulator, changed world: 6 m mean error with 0.001, 13 cm without); the "
+        "landmarks recover a kidnapping instead",
         minimum=0.0,
         maximum=1.0,
     )

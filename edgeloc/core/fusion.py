@@ -98,6 +98,12 @@ class FusionParams:
         "laser fit (mean log-likelihood per beam) at the fix must beat AMCL's by this much",
         minimum=0.0,
     )
+    reset_veto_margin: float = key(
+        0.0,
+        "no reset (whatever agrees) when the laser fits worse at the fix than at AMCL's pose "
+        "by more than this: a forged or moved code agrees with itself frame after frame",
+        minimum=0.0,
+    )
     min_effective_share: float = key(
         0.1,
         "after fusing, redraw particles from the fused Gaussian when fewer than this share "
@@ -258,6 +264,12 @@ class LandmarkFusion:
         scans: list[RangeScan] | None,
     ) -> str | None:
         p = self.params
+        fit = amcl.fit(np.stack([z, current]), scans) if scans else None
+        if fit is not None and fit[0] < fit[1] - p.reset_veto_margin:
+            # The laser says AMCL is right where it is: one code seen at 30 Hz "agrees"
+            # with itself three times in 0.1 s, so agreement alone is no evidence.
+            self._pending.corrections.clear()
+            return None
         if fix.codes >= p.reset_codes:
             return f"{fix.codes} codes agree"
         correction = se2_compose(z, se2_inverse(current))  # map-frame: AMCL pose → fix
@@ -274,8 +286,6 @@ class LandmarkFusion:
         pending.append(correction)
         if len(pending) >= p.reset_consecutive:
             return f"{len(pending)} consecutive fixes agree"
-        if scans:
-            fit = amcl.fit(np.stack([z, current]), scans)
-            if fit[0] > fit[1] + p.reset_fit_margin:
-                return f"laser fits better at the fix ({fit[0]:.2f} vs {fit[1]:.2f})"
+        if fit is not None and fit[0] > fit[1] + p.reset_fit_margin:
+            return f"laser fits better at the fix ({fit[0]:.2f} vs {fit[1]:.2f})"
         return None

@@ -617,7 +617,7 @@ class Tracker:
             offset = np.array([x0, y0], dtype=np.float64)
             for text, c, n in found:
                 if not _seen(dets, text, c + offset):  # overlapping crops
-                    d = make_detection(crop, text, c, n, self.refine, known.get(text))
+                    d = make_detection(crop, text, c, n, self.refine, known.get(text) or None)
                     dets.append(_shifted(d, offset))
         self._frames_since_full += 1
         if lost or not self._tracks or self._frames_since_full >= self.full_frame_every:
@@ -626,7 +626,9 @@ class Tracker:
             self.full_frames += 1
             for text, c, n in _decode_any_size(grey, self._decode):
                 if not _seen(dets, text, c):
-                    dets.append(make_detection(grey, text, c, n, self.refine, known.get(text)))
+                    dets.append(
+                        make_detection(grey, text, c, n, self.refine, known.get(text) or None)
+                    )
         self._update_tracks(dets)
         return dets
 

@@ -58,6 +58,7 @@ def make_vision(cfg: Config, mode: str | None = None) -> Any:
         CameraModel.from_settings(cfg.get(CameraSettings)),
         T_base_camera(cfg),
         site_key=site_key(cfg),
+        require_signed=cfg.get(LandmarkSettings).require_signed,
     )
 
 
