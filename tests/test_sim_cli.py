@@ -61,3 +61,16 @@ def test_sim_over_the_wire_runs_the_real_drivers(tmp_path):
         assert drivers["sick"].driver.counters.checksum_errors == 0
     finally:
         run.loop.close()
+
+
+def test_sim_faults_option(tmp_path, capsys):
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+    out = tmp_path / "run.json"
+    argv = ["sim", "--world", str(world), "--fusion", "off", "--json", str(out)]
+    assert main([*argv, "--faults", "silent:sick=3s@2,odom_jump=0.2;0;5@4"]) == 0
+    assert "faults silent:sick=3s@2" in capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert report["finished"] and report["errors"]["max_m"] < 0.3
+    assert main([*argv, "--faults", "nonsense=1"]) == 1
+    assert "nonsense" in capsys.readouterr().err

@@ -54,6 +54,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-time", type=float, default=3600.0, help="simulated seconds before giving up"
     )
+    p.add_argument(
+        "--faults",
+        metavar="SPEC",
+        help="inject faults, e.g. 'garble:sick=1%%,kidnap@120,cpu:vision=20ms' "
+        "(grammar: edgeloc.runtime.faults; serial faults imply --wire)",
+    )
     p.add_argument("--json", metavar="OUT", help="write the report (or frame info) as JSON")
     p.add_argument(
         "--plot",
@@ -130,11 +136,17 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
         wire=args.wire,
         max_time_s=args.max_time,
     )
+    schedule = None
+    if args.faults:
+        from edgeloc.runtime.faults import apply
+
+        options, schedule = apply(args.faults, options)
     policy = args.fusion or cfg.fusion.policy
     print(
         f"edgeloc sim: world {world_name!r}{' (changed)' if changed else ''}, seed {seed}, "
         f"{args.laps} lap(s), fusion {policy}, "
-        f"{'real drivers over emulators' if args.wire else 'simulated devices'}",
+        f"{'real drivers over emulators' if options.wire else 'simulated devices'}"
+        + (f", faults {args.faults}" if args.faults else ""),
         flush=True,
     )
     live = sys.stdout.isatty()
@@ -147,7 +159,7 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
         )
         print(("\r" + line) if live else line, end="" if live else "\n", flush=True)
 
-    report = run_sim(cfg, options, progress=progress)
+    report = run_sim(cfg, options, progress=progress, schedule=schedule)
     if live:
         print()
     stats = report.error_stats()
