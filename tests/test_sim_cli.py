@@ -56,7 +56,8 @@ def test_sim_over_the_wire_runs_the_real_drivers(tmp_path):
             run.loop.rate.wait()
         assert record["devices"] == {"sick": "up", "urg": "up", "base": "up"}
         true = run.scenario.true_pose
-        assert math.dist(record["pose"][:2], true[:2]) < 0.15  # tracking while driving
+        # Tracking while driving at 0.5 m/s; wire odometry (10 Hz reports) lags by 0.1-0.4 s.
+        assert math.dist(record["pose"][:2], true[:2]) < 0.3
         assert run.scenario.true_pose[0] > 0.5  # the robot really drove
         assert drivers["sick"].driver.counters.checksum_errors == 0
     finally:

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,7 +175,8 @@ class LandmarkFusion:
         self.filter = FixFilter(kalman)
         self.rng = rng
         self.counts: Counter[str] = Counter()
-        self.decisions: list[FusionDecision] = []
+        # The recent decisions for reports; bounded, since a service runs for months.
+        self.decisions: deque[FusionDecision] = deque(maxlen=1000)
         self._pending = _Pending()
         self._last_odom: Array | None = None
 

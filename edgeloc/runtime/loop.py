@@ -178,13 +178,21 @@ class Loop:
             return
         budget = self.params.camera_budget * self.period
         min_gap = 1.0 / self.params.camera_max_hz if self.params.camera_max_hz > 0 else math.inf
+        vision = self.timer.stages.get("vision")
+        processed = 0
         for frame in frames:
-            if frame.t < self._next_camera - 1e-9 or self.perf() - started > budget:
+            # The first frame of a tick runs if the tick is within budget; each further one
+            # only if the last frame's cost still fits (a slow vision stage must not push
+            # the tick past its period).
+            expected = vision.last_s if vision is not None and processed else 0.0
+            if frame.t < self._next_camera - 1e-9 or self.perf() - started + expected > budget:
                 self.counters.camera_dropped += 1
                 continue
             self._next_camera = frame.t + min_gap
             self.counters.camera_frames += 1
+            processed += 1
             with self._stage("vision"):
+                vision = self.timer.stages.get("vision")
                 try:
                     result = self.vision.process(
                         frame.rgb, frame.depth, depth_registered=frame.depth_registered
@@ -222,6 +230,12 @@ class Loop:
         # loop that just started is not stale before its first scan could arrive.
         since = self.started if self.last_correction is None else self.last_correction
         fresh = now - since <= self.params.stale_pose_s
+        # Without odometry AMCL cannot follow the robot: scans alone do not make it fresh.
+        if self.base is not None and self.base.health.state in (
+            DeviceState.STALE,
+            DeviceState.DOWN,
+        ):
+            fresh = False
         stack = self.stack.status()
         lost = bool(stack.get("lost", False))
         if not fresh:

@@ -289,9 +289,11 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     )
     if options.wire:
         # Open the slow devices (the SICK's baud scan) before the base, whose odometry
-        # reports would otherwise go unread meanwhile.
+        # reports would otherwise go unread meanwhile; the robot waits until all are up.
+        base.hold("opening devices")
         for device in (*lasers, loop.base):
             device.poll()
+        base.release()
     return SimRun(scenario, clock, loop, stack, camera)
 
 

@@ -58,6 +58,7 @@ def register_url_handlers() -> None:
 class _Device:
     line: EmulatedLine
     port: EmulatorSerial | None = None
+    installed: bool = False  # put there by install_device: kept across close/reopen
 
 
 _devices: dict[str, _Device] = {}
@@ -78,7 +79,7 @@ def open_ports() -> list[EmulatorSerial]:
 def install_device(url: str, emulator: DeviceEmulator, faults: FaultSpec | None = None) -> None:
     """Put a ready-made emulator behind ``url`` (e.g. one fed by a running simulation),
     so the next ``serial_for_url(url)`` talks to it instead of building one from the URL."""
-    _devices[url] = _Device(EmulatedLine(emulator, faults or FaultSpec()))
+    _devices[url] = _Device(EmulatedLine(emulator, faults or FaultSpec()), installed=True)
 
 
 def forget_devices() -> None:
@@ -146,7 +147,8 @@ class EmulatorSerial(SerialBase):
             url = str(self._port)
             if entry is not None:
                 entry.port = None
-                if entry.line.plugged(self._clock()) and _devices.get(url) is entry:
+                forget = entry.line.plugged(self._clock()) and not entry.installed
+                if forget and _devices.get(url) is entry:
                     del _devices[url]
         _ports.discard(self)
 
