@@ -52,12 +52,13 @@ def _frames(cfg: Any, n: int = 20) -> tuple[list[Any], list[Any]]:
 
     world = load_world(cfg.sim.world)
     mounts = sensor_mounts(cfg)
-    x, y, yaw = pose_under_landmark(world, 3, mounts)
+    x, y, yaw = pose_under_landmark(world, 7, mounts)  # office O2: no lamp beside it
+    bx, by, byaw = _bare_ceiling_pose(world, mounts, sim_camera_model(cfg))
     with_code, without = [], []
     for i in range(n):
         for poses, out in (
             ((x + 0.01 * i, y, yaw), with_code),
-            ((world.start[0] + 0.01 * i, world.start[1], world.start[2]), without),
+            ((bx + 0.01 * i, by, byaw), without),
         ):
             sc = Scenario(
                 world, seed=i, mounts=mounts, start=poses, autopilot=False, lasers={},
@@ -68,6 +69,21 @@ def _frames(cfg: Any, n: int = 20) -> tuple[list[Any], list[Any]]:
             if out is without and frame.info.codes:
                 raise RuntimeError("bench: the no-code pose sees a landmark")
     return with_code, without
+
+
+def _bare_ceiling_pose(world: Any, mounts: Any, model: Any) -> tuple[float, float, float]:
+    """A waypoint where the camera sees neither a code nor a lamp (the common frame)."""
+    from edgeloc.sim.scenario import Scenario
+
+    for wp in world.route:
+        pose = (float(wp.at[0]), float(wp.at[1]), 0.0)
+        sc = Scenario(
+            world, mounts=mounts, start=pose, autopilot=False, lasers={}, camera_model=model
+        )
+        info = sc.camera_frame().info
+        if not info.codes and not info.light_in_view:
+            return pose
+    raise RuntimeError("bench: no waypoint of the route sees bare ceiling")
 
 
 def vision_figures(cfg: Any, clock: Callable[[], float]) -> dict[str, float]:
@@ -122,7 +138,7 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
 
 
 _CHILD = r"""
-import json, resource, sys, time
+import json, sys, time
 t0 = time.monotonic()
 from edgeloc.runtime import config
 from edgeloc.runtime.simjob import SimOptions, build
@@ -133,16 +149,17 @@ first = time.monotonic() - t0
 while run.scenario.now < float(sys.argv[1]):
     run.loop.tick(); run.loop.rate.wait()
 run.loop.close()
-print(json.dumps({"first_pose_s": first,
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
+print(json.dumps({"first_pose_s": first, "rss_mb": int(hwm) / 1024}))
 """
 
+# VmHWM, not ru_maxrss: ru_maxrss survives exec, so a child would report the parent's peak.
 _BASELINE = r"""
-import json, resource, time
+import json, time
 t0 = time.monotonic()
 import numpy, cv2
-print(json.dumps({"import_s": time.monotonic() - t0,
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
+print(json.dumps({"import_s": time.monotonic() - t0, "rss_mb": int(hwm) / 1024}))
 """
 
 
