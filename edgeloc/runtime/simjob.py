@@ -265,7 +265,10 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     def sup(
         name: str, opener: Any, stale_after_s: float = loop_params.device_stale_s
     ) -> Supervised:
-        return Supervised(name, opener, clock, stale_after_s=stale_after_s, background=False)
+        # Real drivers reopen on a worker thread (a SICK baud scan takes seconds), as in
+        # the service; in-process simulated devices open inline, deterministically.
+        wired = options.wire and name != "camera"
+        return Supervised(name, opener, clock, stale_after_s=stale_after_s, background=wired)
 
     lasers = [sup(*devices[n]) for n in devices if n != "base"]
     vision = make_vision(cfg, options.vision_mode) if camera is not None else None
@@ -291,8 +294,14 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
         # Open the slow devices (the SICK's baud scan) before the base, whose odometry
         # reports would otherwise go unread meanwhile; the robot waits until all are up.
         base.hold("opening devices")
-        for device in (*lasers, loop.base):
-            device.poll()
+        # Until odometry and one laser flow (a faulty device may take long, or never).
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            for device in (*lasers, loop.base):
+                device.poll()
+            if loop.base.health.messages and any(d.health.messages for d in lasers):
+                break
+            time.sleep(0.02)
         base.release()
     return SimRun(scenario, clock, loop, stack, camera)
 
