@@ -47,13 +47,13 @@ def test_sim_over_the_wire_runs_the_real_drivers(tmp_path):
     world.write_text(SMALL_WORLD)
     run = build(config.defaults(), SimOptions(fusion="off", world=str(world), wire=True))
     try:
+        while run.scenario.now < 4.0:
+            record = run.loop.tick()
+            run.loop.rate.wait()
         drivers = {d.name: d.driver for d in (*run.loop.lasers, run.loop.base)}
         assert type(drivers["sick"].driver).__name__ == "Lms200"
         assert type(drivers["urg"].driver).__name__ == "HokuyoUrg"
         assert type(drivers["base"].driver).__name__ == "AtrvBase"
-        while run.scenario.now < 4.0:
-            record = run.loop.tick()
-            run.loop.rate.wait()
         assert record["devices"] == {"sick": "up", "urg": "up", "base": "up"}
         true = run.scenario.true_pose
         # Tracking while driving at 0.5 m/s; wire odometry (10 Hz reports) lags by 0.1-0.4 s.
