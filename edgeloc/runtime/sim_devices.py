@@ -42,8 +42,12 @@ class ScenarioClock:
                 step_to = min(step_to, self.camera.next_frame_time)
             sc.advance_to(step_to)
             if self.camera is not None and sc.now + 1e-9 >= self.camera.next_frame_time:
-                self.camera.capture()
+                self.frame_due(self.camera)
         self.sim_cpu_s += time.process_time() - t0
+
+    def frame_due(self, camera: SimCamera) -> None:
+        """A camera frame's moment has come: render it."""
+        camera.capture()
 
 
 class SimBase:

@@ -18,43 +18,35 @@ from collections.abc import Mapping
 from typing import Any
 
 from edgeloc.runtime.config import Config
+from edgeloc.runtime.sim_devices import ScenarioClock
 from edgeloc.sim.emulators.atrv_base import AtrvBaseEmulator, odometry_errors
 
 URLS = {"sick": "lms200://sim-front", "urg": "urg04lx://sim-rear", "base": "rflex://sim-base"}
 
 
-class WireClock:
+class WireClock(ScenarioClock):
     """Scenario time paced by the wall clock; sleeping also steps the world (and camera)."""
 
     def __init__(self, scenario: Any, camera: Any, epoch: float) -> None:
-        self.scenario = scenario
-        self.camera = camera
+        super().__init__(scenario, camera)
         self.epoch = epoch
-        self.sim_cpu_s = 0.0
 
     def now(self) -> float:
         return time.monotonic() - self.epoch
 
     def sleep_until(self, deadline: float) -> None:
-        t0 = time.process_time()
-        sc = self.scenario
-        while sc.now + 1e-9 < deadline:
-            step_to = (
-                deadline if self.camera is None else min(deadline, self.camera.next_frame_time)
-            )
-            sc.advance_to(step_to)
-            cam = self.camera
-            if cam is not None and sc.now + 1e-9 >= cam.next_frame_time:
-                # Behind the wall clock (rendering is slower than real time on a busy
-                # host): drop the frame, as a USB camera's host drops frames it cannot take.
-                if self.now() > cam.next_frame_time + cam.period:
-                    cam.skip()
-                else:
-                    cam.capture()
-        self.sim_cpu_s += time.process_time() - t0
+        super().sleep_until(deadline)
         delay = self.epoch + deadline - time.monotonic()
         if delay > 0:
             time.sleep(delay)
+
+    def frame_due(self, camera: Any) -> None:
+        # Behind the wall clock (rendering is slower than real time on a busy host): drop
+        # the frame, as a USB camera's host drops frames it cannot take.
+        if self.now() > camera.next_frame_time + camera.period:
+            camera.skip()
+        else:
+            camera.capture()
 
 
 class ScenarioBaseEmulator(AtrvBaseEmulator):

@@ -108,15 +108,6 @@ def _world(name: str, changed: bool):
     return load_world(name, changes=("changed",) if changed else ())
 
 
-def _mounts(cfg: Any):
-    from edgeloc.sim.robot import SensorMounts
-
-    r = cfg.robot
-    return SensorMounts.from_degrees(
-        r.front_laser_pose, r.rear_laser_pose, r.camera_xyz, r.camera_rpy
-    )
-
-
 # --------------------------------------------------------------------------- drive
 
 
@@ -203,7 +194,6 @@ def _render(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, 
     import numpy as np
 
     from edgeloc.errors import ConfigError
-    from edgeloc.sim.camera import CameraModel
     from edgeloc.sim.scenario import Scenario
 
     if (args.pose is None) == (args.under_landmark is None):
@@ -211,7 +201,9 @@ def _render(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, 
     if not args.output:
         raise ConfigError("sim render needs -o FRAME.png")
     world = _world(world_name, changed)
-    mounts = _mounts(cfg)
+    from edgeloc.runtime.factory import sensor_mounts, sim_camera_model
+
+    mounts = sensor_mounts(cfg)
     if args.pose is not None:
         x, y, yaw_deg = args.pose
         pose = (x, y, math.radians(yaw_deg))
@@ -224,7 +216,7 @@ def _render(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, 
         start=pose,
         autopilot=False,
         lasers={},
-        camera_model=CameraModel.from_section(cfg.camera),
+        camera_model=sim_camera_model(cfg),
     )
     frame = scenario.camera_frame()
     assert frame is not None  # no dropout injected
