@@ -49,6 +49,7 @@ class Detection:
     decoder_corners: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 2)))
     modules: int = QR_MODULES  # symbol width in modules: 21 (version 1), 25 (version 2)
     mirrored: bool = False  # printed mirror-image (or seen through the paper)
+    followed: bool = False  # payload from the track's module grid, not decoded this frame
 
     @property
     def centre(self) -> NDArray[np.float64]:
@@ -246,7 +247,7 @@ def refine_corners(
     """Sub-pixel corners from the finder-pattern edges (see the module docstring)."""
     import cv2
 
-    pts0, normals, axis, value, polarity = edge_model(modules)
+    pts0, normals, axis, value, _ = edge_model(modules)
     (ax, ay), (bx, by), (cx, cy), (dx, dy) = corners.tolist()
     side = 0.25 * (
         math.hypot(bx - ax, by - ay)
@@ -257,6 +258,7 @@ def refine_corners(
     module_px = side / modules
     k = min(max(math.ceil(2 * _PROFILE_HALF * module_px / 0.3), 15), 41)
     samples, mid = _profile_samples(modules, k)
+    polarity32 = _polarity32(modules)
     # Work on a float crop around the code (converting the whole frame costs more).
     hgt, wid = grey.shape
     pad = 2.0 * module_px + 2.0
@@ -271,19 +273,19 @@ def refine_corners(
     shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
     quality, sigma, ok = 0.0, math.nan, False
     for _ in range(passes):
-        maps = cv2.perspectiveTransform(samples, shift @ h).astype(np.float32)
-        maps = maps.reshape(len(pts0), k, 2)
+        # profiles laid out (k, N): every reduction below runs across the N edge points
+        maps = cv2.perspectiveTransform(samples, shift @ h).reshape(k, len(pts0), 2)
         prof = cv2.remap(
             img, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
-        contrast = median_of(prof.max(axis=1) - prof.min(axis=1))
+        contrast = median_of(prof.max(axis=0) - prof.min(axis=0))
         if contrast < 8.0:
             return Refinement(corners, math.nan, 0.0, False)
-        grad = np.diff(prof, axis=1)
-        grad *= polarity[:, None]
+        grad = np.diff(prof, axis=0)
+        grad *= polarity32[None, :]
         np.maximum(grad, 0.0, out=grad)
-        mass = grad.sum(axis=1)
-        offset = (grad @ mid) / np.maximum(mass, 1e-9)
+        mass = grad.sum(axis=0)
+        offset = (mid @ grad) / np.maximum(mass, 1e-9)
         good = (mass > 0.4 * contrast) & (np.abs(offset) < _PROFILE_HALF - 0.15)
         n_good = int(np.count_nonzero(good))
         if n_good < 40:
@@ -305,13 +307,22 @@ def refine_corners(
     return Refinement(new, sigma, quality, ok)
 
 
+@lru_cache(maxsize=4)
+def _polarity32(modules: int) -> np.ndarray:
+    out = edge_model(modules)[4].astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 @lru_cache(maxsize=32)
 def _profile_samples(modules: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample positions (1, N*k, 2) across every edge point in module coordinates, and the
-    k-1 midpoints between samples (offsets along the normal, modules)."""
+    """Sample positions (1, k*N, 2) float32 across every edge point in module coordinates
+    (sample-major: all N edge points at the first offset, then the next), and the k-1
+    midpoints between samples (offsets along the normal, modules)."""
     pts0, normals, *_ = edge_model(modules)
     s = np.linspace(-_PROFILE_HALF, _PROFILE_HALF, k)
-    out = (pts0[:, None, :] + s[None, :, None] * normals[:, None, :]).reshape(1, -1, 2)
+    out = (pts0[None, :, :] + s[:, None, None] * normals[None, :, :]).reshape(1, -1, 2)
+    out = out.astype(np.float32)
     mid = (0.5 * (s[1:] + s[:-1])).astype(np.float32)
     out.setflags(write=False)
     mid.setflags(write=False)
@@ -380,6 +391,49 @@ def _format_cells(n: int) -> np.ndarray:
     return out
 
 
+def module_levels(
+    grey: NDArray[np.uint8], corners: NDArray[np.float64], modules: int = QR_MODULES
+) -> NDArray[np.float32]:
+    """The symbol's module grid ``[row, col]``, sampled at the module centres through the
+    corners' homography, as signed levels: 0 half-way between the finder cores (dark) and
+    the rings around them (light), -0.5 at dark, +0.5 at light."""
+    import cv2
+
+    n = modules
+    h = homography_from_corners(corners, n)
+    uv = cv2.perspectiveTransform(_module_centres(n), h)
+    vals = cv2.remap(
+        grey, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).reshape(n, n)
+    dark = (int(vals[3, 3]) + int(vals[3, n - 4]) + int(vals[n - 4, 3])) / 3.0
+    light = (int(vals[1, 1]) + int(vals[1, n - 2]) + int(vals[n - 2, 1])) / 3.0
+    levels = vals.astype(np.float32)
+    levels -= 0.5 * (dark + light)
+    levels /= max(light - dark, 1.0)
+    return levels
+
+
+GRID_CONFIDENT = 0.1  # a module counts when its level is this far from the midpoint
+
+
+def grid_disagreement(
+    a: NDArray[np.float32], b: NDArray[np.float32], confident: float = GRID_CONFIDENT
+) -> tuple[int, int]:
+    """Modules read dark in one grid and light in the other, among those read clearly in
+    both (blur leaves isolated modules near the midpoint), and how many were compared."""
+    both = (np.abs(a) > confident) & (np.abs(b) > confident)
+    return int(np.count_nonzero(both & ((a > 0) != (b > 0)))), int(np.count_nonzero(both))
+
+
+@lru_cache(maxsize=4)
+def _module_centres(n: int) -> np.ndarray:
+    """(1, n*n, 2) float32 module-centre coordinates, row by row."""
+    c = np.arange(n, dtype=np.float32) + 0.5
+    xy = np.stack(np.meshgrid(c, c), axis=-1).reshape(1, -1, 2)
+    xy.setflags(write=False)
+    return xy
+
+
 def _bch_format(data: int) -> int:
     v = data << 10
     for i in range(14, 9, -1):
@@ -416,7 +470,7 @@ def _fit_inverse_homography(
     """
     mu = px.mean(axis=0)
     d = px - mu
-    sc = math.sqrt(2.0) / max(float(np.sqrt((d * d).sum(axis=1)).mean()), 1e-9)
+    sc = math.sqrt(2.0) / max(float(np.hypot(d[:, 0], d[:, 1]).mean()), 1e-9)
     p = np.empty((len(px), 3))
     p[:, :2] = d * sc
     p[:, 2] = 1.0
@@ -539,25 +593,53 @@ def _unique_raw(found: list[Decoded]) -> list[Decoded]:
 
 # --------------------------------------------------------------------------- tracking
 
+# Two different codes of one version and error-correction level differ in at least 18
+# modules (Reed-Solomon distance n - k + 1 = 18 codewords at version 1-H), typically ~70
+# (payloads 10 cm apart: 72). The same code read on 20 consecutive simulator frames: 0
+# clear disagreements among >= 353 clearly read modules. A follow is accepted with at most
+# MAX_GRID_ERRORS disagreements among at least MIN_GRID_COMPARED of the modules.
+MAX_GRID_ERRORS = 4
+MIN_GRID_COMPARED = 0.6
+
 
 @dataclass
 class _Track:
     payload: str
     corners: NDArray[np.float64]
     mirrored: bool
+    modules: int = QR_MODULES
+    template: NDArray[np.float32] | None = None  # module levels at the last decode
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 2)))
+    since_decode: int = 0  # frames followed by its module grid since it was last decoded
     misses: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class _Found:
+    detection: Detection
+    template: NDArray[np.float32] | None  # None: the track keeps its own
+    decoded: bool  # its payload was decoded this frame (a followed code confirmed, too)
 
 
 class Tracker:
     """Decode near the codes seen last first; the full frame only when needed.
 
-    Each frame, every track's region (its last corners' bounding box widened by
-    ``margin`` code sides plus ``slack_px``) is decoded as a crop. The full frame is
-    decoded as well when a track was lost, when there are no tracks, or every
-    ``full_frame_every`` frames so codes entering the view are picked up. A track is
+    Each frame, every track's region (its corners predicted from the last two frames,
+    their bounding box widened by ``margin`` code sides plus ``slack_px``) is looked at
+    as a crop. A code decoded within the last ``verify_every`` frames is *followed* there
+    without decoding: its corners are refined from the prediction and its module grid is
+    read and compared with the grid read when it was last decoded; at most
+    ``max_grid_errors`` clearly differing modules keep its payload (a swapped code differs
+    in at least 18, see :data:`MAX_GRID_ERRORS`). Otherwise, or when following fails, the crop
+    is decoded. The full frame is decoded as well when a track was lost, when there are
+    no tracks, or every ``full_frame_every`` frames so codes entering the view are picked
+    up; a code decoded there overrides a followed one at the same place. A track is
     dropped after ``max_misses`` frames without its code. ``roi_fallback`` (e.g. the
     paper's threshold) is applied to a track's crop and decoded again when the plain
     crop fails: cheap, since the crop is small, and it rescues codes under glare.
+
+    Counters: ``full_frames`` (full-frame decodes), ``roi_decodes`` (tracked crops looked
+    at, decoded or followed), ``roi_followed`` (of those, followed without decoding).
     """
 
     def __init__(
@@ -570,6 +652,8 @@ class Tracker:
         refine: bool = True,
         backend: str = "auto",
         roi_fallback: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
+        verify_every: int = 10,
+        max_grid_errors: int = MAX_GRID_ERRORS,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback
@@ -577,11 +661,14 @@ class Tracker:
         self.full_frame_every = max(1, full_frame_every)
         self.max_misses = max_misses
         self.refine = refine
+        self.verify_every = max(1, verify_every)
+        self.max_grid_errors = max_grid_errors
         self._decode = decoder(backend)
         self._tracks: list[_Track] = []
         self._frames_since_full = 0
         self.full_frames = 0
         self.roi_decodes = 0
+        self.roi_followed = 0
 
     def reset(self) -> None:
         self._tracks.clear()
@@ -598,39 +685,81 @@ class Tracker:
         crops, and the whole frame only on the frames that scan it.
         """
         h, w = image.shape[:2]
-        dets: list[Detection] = []
+        found: list[_Found] = []
         lost = False
         known = {t.payload: t.mirrored for t in self._tracks}
         for t in self._tracks:
-            box = self._roi(t.corners, w, h)
+            predicted = t.corners + t.velocity
+            box = self._roi(predicted, w, h)
             if box is None:
                 lost = True
                 continue
             x0, y0, x1, y1 = box
-            crop = _as_grey(np.ascontiguousarray(image[y0:y1, x0:x1]), order)
-            found = self._decode(crop)
-            if not found and self.roi_fallback is not None:
-                found = self._decode(self.roi_fallback(crop))
-            self.roi_decodes += 1
-            if not any(d[0] == t.payload for d in found):
-                lost = True
             offset = np.array([x0, y0], dtype=np.float64)
-            for text, c, n in found:
-                if not _seen(dets, text, c + offset):  # overlapping crops
-                    d = make_detection(crop, text, c, n, self.refine, known.get(text) or None)
-                    dets.append(_shifted(d, offset))
+            crop = _as_grey(np.ascontiguousarray(image[y0:y1, x0:x1]), order)
+            self.roi_decodes += 1
+            followed = self._follow(crop, t, predicted - offset)
+            if followed is not None:
+                self.roi_followed += 1
+                found.append(_Found(_shifted(followed, offset), None, False))
+                continue
+            raw = self._decode(crop)
+            if not raw and self.roi_fallback is not None:
+                raw = self._decode(self.roi_fallback(crop))
+            if not any(d[0] == t.payload for d in raw):
+                lost = True
+            for text, c, n in raw:
+                if not _seen([f.detection for f in found], text, c + offset):  # overlaps
+                    d, grid = self._decoded(crop, text, c, n, known.get(text) or None)
+                    found.append(_Found(_shifted(d, offset), grid, True))
         self._frames_since_full += 1
         if lost or not self._tracks or self._frames_since_full >= self.full_frame_every:
             grey = _as_grey(image, order)
             self._frames_since_full = 0
             self.full_frames += 1
             for text, c, n in _decode_any_size(grey, self._decode):
-                if not _seen(dets, text, c):
-                    dets.append(
-                        make_detection(grey, text, c, n, self.refine, known.get(text) or None)
-                    )
-        self._update_tracks(dets)
-        return dets
+                if _seen([f.detection for f in found if f.decoded], text, c):
+                    continue
+                under = [f for f in found if _covers(f.detection, c)]
+                if under and all(f.detection.payload == text for f in under):
+                    found = [_Found(f.detection, None, True) if f in under else f for f in found]
+                    continue  # a followed code confirmed by the decoder
+                # a decoded code overrides a followed one in its place (e.g. swapped)
+                found = [f for f in found if f not in under]
+                d, grid = self._decoded(grey, text, c, n, known.get(text) or None)
+                found.append(_Found(d, grid, True))
+        self._update_tracks(found)
+        return [f.detection for f in found]
+
+    def _follow(
+        self, crop: NDArray[np.uint8], t: _Track, corners: NDArray[np.float64]
+    ) -> Detection | None:
+        """The track's code at ``corners`` (crop pixels) without decoding, or None."""
+        if t.template is None or t.since_decode + 1 >= self.verify_every or not self.refine:
+            return None
+        r = refine_corners(crop, corners, t.modules)
+        if not r.ok:
+            return None
+        errors, compared = grid_disagreement(module_levels(crop, r.corners, t.modules), t.template)
+        if errors > self.max_grid_errors or compared < MIN_GRID_COMPARED * t.template.size:
+            return None
+        return Detection(
+            t.payload, r.corners, r.quality, r.sigma_px, True, corners, t.modules, False, True
+        )
+
+    def _decoded(
+        self,
+        grey: NDArray[np.uint8],
+        text: str,
+        corners: NDArray[np.float64],
+        modules: int,
+        mirrored: bool | None,
+    ) -> tuple[Detection, NDArray[np.float32] | None]:
+        """A decoded code and, if it can be followed later, its module grid."""
+        d = make_detection(grey, text, corners, modules, self.refine, mirrored)
+        if not d.refined or d.mirrored:
+            return d, None
+        return d, module_levels(grey, d.corners, modules)
 
     def _roi(
         self, corners: NDArray[np.float64], w: int, h: int
@@ -645,16 +774,36 @@ class Tracker:
         return x0, y0, x1, y1
 
     def add(self, dets: list[Detection]) -> None:
-        """Start tracking codes found by other means (e.g. a full-frame fallback)."""
-        self._update_tracks(dets)
+        """Start tracking codes found by other means (e.g. a full-frame fallback); they
+        are decoded in their crop on the next frame, not followed."""
+        self._update_tracks([_Found(d, None, True) for d in dets if not d.followed])
 
-    def _update_tracks(self, dets: list[Detection]) -> None:
+    def _update_tracks(self, found: list[_Found]) -> None:
+        old = {t.payload: t for t in self._tracks}
         kept: list[_Track] = []
-        seen = set()
-        for d in dets:
-            kept.append(_Track(d.payload, d.corners.copy(), d.mirrored))
-            seen.add(d.payload)
-        for t in self._tracks:
-            if t.payload not in seen and t.misses + 1 <= self.max_misses:
-                kept.append(_Track(t.payload, t.corners, t.mirrored, t.misses + 1))
+        for f in found:
+            d, prev = f.detection, old.pop(f.detection.payload, None)
+            velocity = np.zeros((4, 2))
+            if prev is not None and prev.misses == 0:
+                velocity = d.corners - prev.corners
+            template = f.template
+            if template is None and d.followed and prev is not None:
+                template = prev.template
+            since = 0 if f.decoded or prev is None else prev.since_decode + 1
+            track = _Track(d.payload, d.corners.copy(), d.mirrored, d.modules, template, velocity)
+            track.since_decode = since
+            kept.append(track)
+        for t in old.values():
+            if t.misses + 1 <= self.max_misses:
+                t.misses += 1
+                t.velocity = np.zeros((4, 2))
+                kept.append(t)
         self._tracks = kept
+
+
+def _covers(d: Detection, corners: NDArray[np.float64]) -> bool:
+    """Whether a followed detection sits where ``corners`` were decoded."""
+    side = float(np.abs(corners[0] - corners[2]).max())
+    return d.followed and float(np.abs(d.corners.mean(axis=0) - corners.mean(axis=0)).max()) < (
+        0.5 * side
+    )

@@ -1,0 +1,78 @@
+# ruff: noqa: T201 -- a hand-run report printer
+"""Hand-run: where the loop's vision time goes, frame by frame.
+
+    .venv/bin/python scripts/bench_loop.py [--seconds 60] [--profile]
+
+Runs the bench's loop case (``edgeloc.runtime.bench.loop_figures``: simulator, camera at
+30 Hz, both lasers) and classifies each camera frame by what the pipeline did (codes
+found, tracker state, light in view), printing the CPU of each class and the landmark
+fixes per minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import time
+from collections import defaultdict
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--profile", action="store_true")
+    a = ap.parse_args()
+    from edgeloc.runtime import config
+    from edgeloc.runtime.bench import pin_to_one_core
+    from edgeloc.runtime.simjob import SimOptions, build
+
+    pin_to_one_core()
+    cfg = config.defaults()
+    run = build(cfg, SimOptions(fusion="gated", camera="always"))
+    pipe = run.loop.vision
+    classes: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
+    fixes = 0
+    original = pipe.process
+
+    def process(rgb, depth=None, **kw):
+        nonlocal fixes
+        tracks = len(pipe._tracker.tracks) if pipe._tracker is not None else -1
+        t0 = time.process_time()
+        r = original(rgb, depth, **kw)
+        dt = time.process_time() - t0
+        light = pipe.light_in_view(rgb)
+        name = f"codes={len(r.detections)} tracks_before={min(tracks, 2)} light={int(light)}"
+        classes[name][0] += 1
+        classes[name][1] += dt
+        fixes += r.fix is not None
+        return r
+
+    pipe.process = process
+    prof = cProfile.Profile() if a.profile else None
+    t0 = time.process_time()
+    sim0 = run.clock.sim_cpu_s
+    if prof:
+        prof.enable()
+    while run.scenario.now < a.seconds and not run.scenario.route_done:
+        run.loop.tick()
+        run.loop.rate.wait()
+    if prof:
+        prof.disable()
+    total = time.process_time() - t0 - (run.clock.sim_cpu_s - sim0)
+    s = run.loop.summary()
+    run.loop.close()
+    sim_s = run.scenario.now
+    print(f"loop share {100 * total / sim_s:.2f} % over {sim_s:.0f} s, frames {s['camera_frames']}")
+    print(f"fixes {fixes} ({60 * fixes / sim_s:.0f}/min)")
+    for k, v in s["stages"].items():
+        print(f"  stage {k:<10} {v['mean_ms']:.3f} ms")
+    n_all = sum(v[0] for v in classes.values())
+    for name, (n, cpu) in sorted(classes.items(), key=lambda kv: -kv[1][1]):
+        print(f"  {name:<36} {n:5d} frames ({100 * n / n_all:4.1f} %) {1000 * cpu / n:6.3f} ms")
+    if prof:
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(40)
+
+
+if __name__ == "__main__":
+    main()
