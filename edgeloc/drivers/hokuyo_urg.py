@@ -4,13 +4,23 @@ Start-up (also after every reconnect), as the URG-04LX needs it:
 
 1. ``QT``: stops a stream left running and tells the mode apart: ``00`` = SCIP 2.0, a
    one-character status = the SCIP 1.1 boot mode (→ send ``SCIP2.0``), ``0E`` = stuck in
-   time-adjust mode (→ ``TM2``). No answer at all → :class:`~edgeloc.errors.DeviceTimeout`.
+   time-adjust mode (→ ``TM2``). On USB (``usb = true``, the CDC-ACM port) the bit rate is
+   irrelevant and never changed. On the RS-232 port a unit that does not answer at
+   ``baudrate`` is looked for at the other SS rates (it may still run at a rate an earlier
+   program set) and then switched to ``baudrate`` with ``SS``. No answer at all →
+   :class:`~edgeloc.errors.DeviceTimeout`.
 2. ``VV`` (a wrong SERI sum is tolerated, as some units send one), ``PP`` (the model must
    match; its step geometry is used for the angles), ``II``.
 3. ``TM0``, *n* × ``TM1``, ``TM2``: the sensor clock offset is the median of
    (host mid-time − sensor time) over the round trips.
-4. ``MD`` with the configured steps, cluster and skip; ``scan_count`` 0 streams until QT,
-   otherwise the request is re-issued whenever its remaining count reaches 0.
+4. ``MD`` with the configured steps, cluster and skip (it also switches the laser on);
+   ``scan_count`` 0 streams until QT, otherwise the request is re-issued whenever its
+   remaining count reaches 0.
+
+Every start-up command is sent up to ``startup_attempts`` times: a reply lost to line noise
+(a bad sum drops it), a missing one or a refusal is retried (counted in
+``counters.startup_retries``); when the attempts are used up the error names the device and
+the command (``hokuyo /dev/ttyACM0: no intact reply to PP in 3 attempts …``).
 
 :meth:`HokuyoUrg.poll` never blocks and never raises for device trouble: a disconnect, a
 stalled stream (no bytes within ``timeout``, no intact scan within 4 × ``timeout``, or the
@@ -37,6 +47,7 @@ from typing import Any
 
 from edgeloc.drivers.hokuyo_urg_codec import (
     DEVICE,
+    SS_RATES,
     TIMESTAMP_MODULUS,
     Deframer,
     Message,
@@ -50,6 +61,7 @@ from edgeloc.drivers.hokuyo_urg_codec import (
     encode_qt,
     encode_scan_reply,
     encode_scip2,
+    encode_ss,
     encode_tm,
     encode_vv,
     status_text,
@@ -64,7 +76,9 @@ log = logging.getLogger(__name__)
 
 USB_BITS_PER_SECOND = 12_000_000  # USB full speed; the CDC port ignores the baud setting
 STALL_REPEATS = 3  # the same timestamp this often = the sensor stalled (hokuyo_node)
-QT_ATTEMPTS = 3
+INFO_REPLY_BYTES = 320  # the longest start-up reply (II with its SCSP/SBPS texts is ~250)
+SCAN_REPLY_BYTES = 2200  # a full MD scan message (2140 bytes) still on its way
+PROBE_ATTEMPTS = 2  # QT tries at each other RS-232 rate (the first may meet line junk)
 SCAN_PERIOD_S = 0.1  # 600 rpm
 
 
@@ -76,10 +90,14 @@ class UrgParams:
         "/dev/ttyACM0",
         "serial port or pyserial URL (/dev/serial/by-id/…, spy://…, rfc2217://…, urg04lx://)",
     )
-    usb: bool = key(True, "connected by USB (baud ignored by the sensor); false = the RS-232 port")
+    usb: bool = key(
+        True, "connected by USB (the sensor ignores the baud rate); false = the RS-232 port "
+        "(the sensor is found at any SS rate and switched to baudrate)",
+    )  # fmt: skip
     baudrate: int = key(
         19200,
-        "line rate to open the port with (RS-232 default 19200; any value works on USB)",
+        "line rate (RS-232: one of 19200 38400 57600 115200 250000 500000 750000, "
+        "power-up 19200; any value works on USB)",
         unit="bit/s",
         minimum=1200,
     )
@@ -107,6 +125,10 @@ class UrgParams:
     reply_timeout: float = key(
         0.3, "wait this long for each start-up reply", unit="s", minimum=0.01
     )
+    startup_attempts: int = key(
+        3, "tries per start-up command (a garbled, missing or refused reply is retried)",
+        minimum=1, maximum=10,
+    )  # fmt: skip
     time_sync_samples: int = key(
         5, "TM1 round trips for the sensor clock offset (median)", minimum=1, maximum=50
     )
@@ -118,6 +140,12 @@ class UrgParams:
             raise Invalid("first_step", f"{self.first_step} is after last_step {self.last_step}")
         if self.reconnect_initial > self.reconnect_max:
             raise Invalid("reconnect_initial", "must not exceed reconnect_max")
+        if not self.usb and self.baudrate not in SS_RATES:
+            raise Invalid(
+                "baudrate",
+                f"{self.baudrate} is not an RS-232 rate of the sensor "
+                f"({', '.join(map(str, SS_RATES))}); on USB set usb = true",
+            )
 
 
 @dataclass(frozen=True)
@@ -147,6 +175,7 @@ class UrgCounters(LinkCounters):
     device_errors: int = 0  #: MD refused or interrupted by the sensor (status ≠ 00/99)
     stalls: int = 0  #: the same scan timestamp three times in a row
     stale_replies: int = 0  #: replies nobody was waiting for (e.g. scans during start-up)
+    startup_retries: int = 0  #: start-up commands sent again after a bad or missing reply
 
 
 @dataclass(frozen=True)
@@ -154,6 +183,15 @@ class _Exchange:
     """A start-up command's outcome: its reply (None = none before the deadline)."""
 
     reply: Reply | None
+    sent: float
+    received: float
+
+
+@dataclass(frozen=True)
+class _Answer:
+    """A start-up command answered with an accepted status."""
+
+    reply: Reply
     sent: float
     received: float
 
@@ -379,7 +417,7 @@ class HokuyoUrg:
 
     def _check_deadlines(self, now: float) -> None:
         if self._handshake is not None and self._pending is not None:
-            if now - self._pending[1] > self.params.reply_timeout:
+            if now - self._pending[1] > self._reply_wait(self._pending[0]):
                 self._advance(_Exchange(None, self._pending[1], now))
         elif self._streaming:
             # Silence means stalled or reset (restart it); bytes that never make a good scan
@@ -450,6 +488,14 @@ class HokuyoUrg:
         self._send(command)
         self._pending = (command, self._clock())
 
+    def _reply_wait(self, command: bytes) -> float:
+        """How long to wait for the reply to ``command``: ``reply_timeout``, plus on RS-232
+        the reply's time on the wire (a QT may also wait behind a scan in flight)."""
+        if self.params.usb:
+            return self.params.reply_timeout
+        size = SCAN_REPLY_BYTES if command.startswith(b"QT") else INFO_REPLY_BYTES
+        return self.params.reply_timeout + self._link.transmission_delay(size)
+
     def _start_blocking(self) -> None:
         """Run the start-up sequence to the end, waiting on the port (constructor)."""
         self._begin_handshake()
@@ -462,37 +508,28 @@ class HokuyoUrg:
 
     def _startup(self) -> Handshake:
         p = self.params
-        scip1 = False
-        reply = None
-        for _ in range(QT_ATTEMPTS):
-            reply = (yield encode_qt()).reply
-            if reply is not None:
-                break
-        if reply is None:
-            raise DeviceTimeout(
-                self.device,
-                f"no answer to QT ({QT_ATTEMPTS} × {p.reply_timeout:g} s): powered, right "
-                f"port{', right baud' if not p.usb else ''}?",
-            )
-        if reply.scip1:
-            scip1 = True
-            switched = (yield encode_scip2()).reply
-            if switched is None or switched.status not in ("0", "0E"):
-                raise ProtocolError(
-                    self.device,
-                    "SCIP 1.1 sensor refused SCIP2.0 (firmware before 3.x cannot switch)",
-                )
-            reply = (yield encode_qt()).reply
+        reply = yield from self._find_sensor()
+        scip1 = reply.scip1
+        if scip1:
+            # a retry after a lost "0" reply finds the unit already in 2.0: "0E"
+            yield from self._ask(
+                encode_scip2(), "SCIP2.0", ("0", "0E"),
+                hint="firmware before 3.x cannot switch to SCIP 2.0",
+            )  # fmt: skip
         elif reply.status == "0E":  # left in time-adjust mode by an earlier crash
-            yield encode_tm(2)
-            reply = (yield encode_qt()).reply
-        _expect(self.device, reply, "QT", ("00",))
-        version = _expect(self.device, (yield encode_vv()).reply, "VV", ("00",))
+            yield from self._ask(encode_tm(2), "TM2", ("00", "03"))
+        if scip1 or reply.status != "00":
+            yield from self._ask(encode_qt(), "QT", ("00",))
+        if not p.usb and self._link.baudrate != p.baudrate:
+            yield from self._ask(encode_ss(p.baudrate), "SS", ("00", "03"))
+            self._link.set_baudrate(p.baudrate)  # the unit switches once its reply is out
+            yield from self._ask(encode_qt(), "QT", ("00",))
+        version = (yield from self._ask(encode_vv(), "VV", ("00",))).reply
         if version.bad_sums:
             log.warning("%s: VV reply has %d bad sums (known firmware quirk)", self.device,
                         version.bad_sums)  # fmt: skip
-        parameters = _expect(self.device, (yield encode_pp()).reply, "PP", ("00",)).params()
-        status = _expect(self.device, (yield encode_ii()).reply, "II", ("00",)).params()
+        parameters = (yield from self._ask(encode_pp(), "PP", ("00",))).reply.params()
+        status = (yield from self._ask(encode_ii(), "II", ("00",))).reply.params()
         model = parameters.get("MODL", "")
         if p.model and p.model not in model:
             raise ProtocolError(self.device, f"expected a {p.model}, the sensor says {model!r}")
@@ -505,32 +542,83 @@ class HokuyoUrg:
             )
         self.info = UrgInfo(dict(version.params()), parameters, status, scip1)
         yield from self._time_sync()
-        _expect(self.device, (yield self._md).reply, "MD", ("00",))
+        yield from self._ask(self._md, "MD", ("00",))
+
+    def _find_sensor(self) -> Generator[bytes, _Exchange, Reply]:
+        """QT until something answers: at ``baudrate``, then (RS-232) at the other rates."""
+        p = self.params
+        rates = [p.baudrate]
+        if not p.usb:
+            rates += [r for r in SS_RATES if r != p.baudrate]
+        for i, rate in enumerate(rates):
+            if rate != self._link.baudrate:
+                self._link.set_baudrate(rate)
+            for attempt in range(p.startup_attempts if i == 0 else PROBE_ATTEMPTS):
+                if attempt:
+                    self.counters.startup_retries += 1
+                    self._deframer.clear()
+                reply = (yield encode_qt()).reply
+                if reply is not None:
+                    if rate != p.baudrate:
+                        log.info("%s: found at %d Bd, not %d", self.device, rate, p.baudrate)
+                    return reply
+        if p.usb:
+            cause = (
+                f"no answer to QT ({p.startup_attempts} × {p.reply_timeout:g} s): "
+                "powered, right port?"
+            )
+        else:
+            cause = (
+                f"no answer to QT at {', '.join(map(str, rates))} Bd: powered, right port, "
+                "the RS-232 port (else set usb = true)?"
+            )
+        self._link.set_baudrate(p.baudrate)
+        raise DeviceTimeout(self.device, cause)
+
+    def _ask(
+        self, command: bytes, what: str, ok: tuple[str, ...], hint: str = ""
+    ) -> Generator[bytes, _Exchange, _Answer]:
+        """Send ``command`` until it is answered with a status in ``ok`` (at most
+        ``startup_attempts`` times); the error names the device and ``what``."""
+        attempts = self.params.startup_attempts
+        last: Reply | None = None
+        for attempt in range(attempts):
+            if attempt:
+                self.counters.startup_retries += 1
+                self._deframer.clear()  # a half reply must not swallow the next one
+            exchange = yield command
+            if exchange.reply is not None and exchange.reply.status in ok:
+                return _Answer(exchange.reply, exchange.sent, exchange.received)
+            last = exchange.reply or last
+        tail = f" ({hint})" if hint else ""
+        if last is None:
+            raise DeviceTimeout(
+                self.device,
+                f"no intact reply to {what} in {attempts} attempts "
+                f"({round(self._reply_wait(command), 3):g} s each; line noise or a stuck "
+                f"sensor?){tail}",
+            )
+        raise ProtocolError(
+            self.device,
+            f"{what} answered {last.status} ({status_text(last.status)}) "
+            f"in {attempts} attempts{tail}",
+        )
 
     def _time_sync(self) -> Handshake:
-        _expect(self.device, (yield encode_tm(0)).reply, "TM0", ("00", "02"))
+        yield from self._ask(encode_tm(0), "TM0", ("00", "02"))
         samples: list[tuple[float, int]] = []
         previous = None
         wraps = 0
         for _ in range(self.params.time_sync_samples):
-            ex = yield encode_tm(1)
-            reply = _expect(self.device, ex.reply, "TM1", ("00",))
-            stamp = decode_time(reply)
+            ex = yield from self._ask(encode_tm(1), "TM1", ("00",))
+            stamp = decode_time(ex.reply)
             if previous is not None and stamp < previous - TIMESTAMP_MODULUS // 2:
                 wraps += 1
             previous = stamp
             samples.append(((ex.sent + ex.received) / 2.0, stamp + wraps * TIMESTAMP_MODULUS))
-        _expect(self.device, (yield encode_tm(2)).reply, "TM2", ("00", "03"))
+        yield from self._ask(encode_tm(2), "TM2", ("00", "03"))
         self._offset = statistics.median(host - ms / 1000.0 for host, ms in samples)
         self._sync_host, self._sync_ms = samples[0]
-
-
-def _expect(device: str, reply: Reply | None, what: str, ok: tuple[str, ...]) -> Reply:
-    if reply is None:
-        raise DeviceTimeout(device, f"no reply to {what}")
-    if reply.status not in ok:
-        raise ProtocolError(device, f"{what} answered {reply.status} ({status_text(reply.status)})")
-    return reply
 
 
 def _wire_length(scan: Scan) -> int:

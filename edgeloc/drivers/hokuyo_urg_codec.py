@@ -41,6 +41,8 @@ MIN_VALID_MM = 20  #: DMIN: values below are error codes, not distances
 MAX_RANGE_MM = 5600  #: DMAX
 TIMESTAMP_MODULUS = 1 << 24  #: the device clock is 24-bit milliseconds
 DATA_LINE_CHARS = 64
+#: SS bit rates of the RS-232 port (SPEC p16; 38400 not on every model), power-up rate first
+SS_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 #: Longest reply the codec waits for: a full 769-step MD scan is about 2430 bytes.
 MAX_MESSAGE_BYTES = 4096
 MAX_ECHO_BYTES = 40
@@ -280,6 +282,14 @@ def encode_qt(tag: str = "") -> bytes:
 def encode_rs(tag: str = "") -> bytes:
     """Reset: laser off, defaults restored, timer back to 0."""
     return _command("RS", tag)
+
+
+def encode_ss(baudrate: int, tag: str = "") -> bytes:
+    """Set the RS-232 bit rate (one of :data:`SS_RATES`); a USB unit acknowledges it and
+    keeps talking as before (the CDC-ACM port has no bit rate)."""
+    if baudrate not in SS_RATES:
+        raise ValueError(f"SS bit rate {baudrate} is not one of {SS_RATES}")
+    return _command(f"SS{baudrate:06d}", tag)
 
 
 def encode_tm(mode: int, tag: str = "") -> bytes:

@@ -60,6 +60,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--baud", type=int, help="baud rate the device powers up at")
     p.add_argument(
+        "--usb",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="hokuyo: on USB (the default; any baud works, SS changes nothing) or, with "
+        "--no-usb, on the RS-232 port (only --baud works, SS switches it)",
+    )
+    p.add_argument(
         "--faults",
         default="",
         metavar="QUERY",
@@ -87,6 +94,8 @@ def build(args: argparse.Namespace) -> tuple[Any, Any]:
     faults, options = FaultSpec.from_options(parse_query(args.faults))
     if args.baud is not None:
         options["baud"] = str(args.baud)
+    if getattr(args, "usb", None) is not None:
+        options["usb"] = "1" if args.usb else "0"
     if args.world == BOX_ROOM:
         if args.drive:
             raise ConfigError("--drive needs a --world to drive in")
@@ -126,8 +135,9 @@ def run(args: argparse.Namespace) -> int:
             print(server.path, flush=True)
             if args.link:
                 print(f"{args.link} -> {server.path}", flush=True)
+            rate = "on USB (any baud)" if emulator.any_baud else f"at {emulator.baudrate} Bd"
             print(
-                f"emulating {args.device} at {emulator.baudrate} Bd"
+                f"emulating {args.device} {rate}"
                 f"{' with faults ' + args.faults if faults.active else ''}; Ctrl-C to stop",
                 file=sys.stderr,
                 flush=True,

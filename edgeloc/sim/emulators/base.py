@@ -10,9 +10,11 @@ Emulators never sleep or read clocks: every call carries ``now``.
 An :class:`EmulatedLine` puts an emulator on a wire that both transports share (the
 in-process pyserial URL handler in :mod:`.urlhandler` and the pseudo-terminal server in
 :mod:`.pty`): bytes sent at a baud other than the one the receiver listens at arrive as
-junk (so baud detection is real), and a :class:`FaultInjector` adds seeded garbling, drops,
-unplug/replug and a silent (stuck) device, configured by a :class:`FaultSpec` parsed from a
-URL query such as ``?garble=0.01&drop=0.001&unplug_after=50&replug_after=0.5&seed=3``.
+junk (so baud detection is real; a device whose :attr:`~DeviceEmulator.any_baud` is set,
+such as a USB CDC-ACM port, is heard at any baud), and a :class:`FaultInjector` adds
+seeded garbling, drops, unplug/replug and a silent (stuck) device, configured by a
+:class:`FaultSpec` parsed from a URL query such as
+``?garble=0.01&drop=0.001&unplug_after=50&replug_after=0.5&seed=3``.
 
 Adding a device (about ten lines beyond the emulator itself)
 ------------------------------------------------------------
@@ -69,8 +71,14 @@ class DeviceEmulator:
 
     @property
     def baudrate(self) -> int:
-        """The rate the device currently listens and talks at."""
+        """The rate the device currently listens and talks at (paces its output)."""
         return self._baudrate
+
+    @property
+    def any_baud(self) -> bool:
+        """True for a port without a line rate (USB CDC-ACM): a host at any baud hears
+        the device clearly, so the line never garbles a baud mismatch."""
+        return False
 
     def receive(self, data: bytes, now: float) -> None:
         """Bytes from the host arrived (already garbled if sent at the wrong baud)."""
@@ -360,7 +368,7 @@ class EmulatedLine:
         if not data or not self.plugged(now):
             return
         self.bytes_from_host += len(data)
-        device_baud = self.emulator.baudrate
+        device_baud = host_baud if self.emulator.any_baud else self.emulator.baudrate
         self.emulator.receive(garble_for_baud(data, host_baud, device_baud, self._rng), now)
 
     def host_receives(self, host_baud: int, now: float) -> bytes:
@@ -368,7 +376,7 @@ class EmulatedLine:
 
         The device keeps running while unplugged; what it sends then is lost.
         """
-        device_baud = self.emulator.baudrate
+        device_baud = host_baud if self.emulator.any_baud else self.emulator.baudrate
         data = self.emulator.transmit(now)
         if not self.plugged(now):
             return b""

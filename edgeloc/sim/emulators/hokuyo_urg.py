@@ -16,9 +16,15 @@ Follows the emulator checklist of ``shared/reference/hokuyo-urg.md`` §8:
 * distances from a :data:`~.content.RangeSource`; error codes where a real unit gives them:
   0 (no return / beyond 5.6 m), 7 (closer than 20 mm), 19 (steps outside 44…725).
 
-On USB (the default) the line rate is irrelevant to a real unit; the emulator then answers at
-whatever ``baud`` the host opens with (19200 by default) and paces output at USB speed.
-``usb=0`` emulates the RS-232 port: output paced at the baud, ``SS`` switches it.
+USB or RS-232 (``usb=1``, the default, or ``usb=0``; SPEC p3/p16):
+
+* on USB (CDC-ACM) there is no line rate: a host that opens the port at any baud is heard
+  and hears the unit (:attr:`UrgEmulator.any_baud`), output is paced at USB speed, and
+  ``SS`` is acknowledged (``00``) but changes nothing; II keeps reporting the RS-232
+  setting (``baud``, 19200 by default) as ``SBPS``;
+* on RS-232 the unit listens and talks only at its rate (``baud``, power-up 19200), output
+  is paced by it, and ``SS`` switches it once the ``00`` reply is out (``03``: already at
+  that rate); a power cycle brings it back to 19200.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from numpy.typing import NDArray
 
 from edgeloc.drivers import hokuyo_urg_codec as codec
 from edgeloc.errors import ConfigError
-from edgeloc.sim.emulators.base import DeviceEmulator, take_options
+from edgeloc.sim.emulators.base import BITS_PER_BYTE, DeviceEmulator, take_options
 from edgeloc.sim.emulators.content import RangeSource, box_room_source
 
 DEVICE = "hokuyo"
@@ -41,11 +47,11 @@ DEVICE = "hokuyo"
 SCAN_PERIOD_S = 0.1  # SCAN:600 rpm
 STEP_TIME_S = SCAN_PERIOD_S / codec.STEPS_PER_TURN  # 97.66 µs
 USB_RATE_BAUD = 8_000_000  # paces USB output at ~800 kB/s, far above what the URG produces
-SS_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
+SS_RATES = codec.SS_RATES
+POWER_UP_BAUD = 19200
 NO_RETURN_CODE = 0  #: SPEC: "object possibly at 22 m", i.e. beyond range
 TOO_CLOSE_CODE = 7
 NOT_MEASURABLE_CODE = 19
-MAX_BACKLOG_SCANS = 5  # after a longer pause (host gone, line unpumped) older scans are lost
 
 VERSION = (
     ("VEND", "Hokuyo Automatic Co.,Ltd."),
@@ -126,7 +132,7 @@ class UrgEmulator(DeviceEmulator):
         *,
         scip: str = "1.1",
         usb: bool = True,
-        baudrate: int = 19200,
+        baudrate: int = POWER_UP_BAUD,
         clock_start_ms: int = 0,
         bad_serial_sum: bool = False,
     ) -> None:
@@ -136,7 +142,7 @@ class UrgEmulator(DeviceEmulator):
         self.source = source or box_room_source()
         self.usb = usb
         self.boot_scip = scip
-        self.host_baud = baudrate
+        self.rs232_baud = baudrate  #: the RS-232 port's rate (what II reports as SBPS)
         self.clock_start_ms = clock_start_ms
         self.bad_serial_sum = bad_serial_sum
         self.scans_sent = 0
@@ -156,9 +162,13 @@ class UrgEmulator(DeviceEmulator):
         self._clock_offset_ms = self.clock_start_ms
 
     @property
-    def baudrate(self) -> int:
-        """The rate the host must use (on USB any would do; the one it opens with)."""
-        return self.host_baud if self.usb else self._baudrate
+    def any_baud(self) -> bool:
+        """On USB the host may open the port at any baud."""
+        return self.usb
+
+    def _set_baudrate(self, baudrate: int) -> None:
+        super()._set_baudrate(baudrate)
+        self.rs232_baud = int(baudrate)
 
     def _on(self, now: float) -> float:
         if self._power_on is None:
@@ -185,8 +195,10 @@ class UrgEmulator(DeviceEmulator):
         self.clock_start_ms = 0
         self._reset_state()
         self._clock_zero = now
-        if not self.usb:
-            self._set_baudrate(19200)
+        if self.usb:
+            self.rs232_baud = POWER_UP_BAUD
+        else:
+            self._set_baudrate(POWER_UP_BAUD)
 
     # -- host → device --------------------------------------------------------------------------
 
@@ -271,7 +283,7 @@ class UrgEmulator(DeviceEmulator):
                 ("LASR", "ON" if self.laser_on else "OFF"),
                 ("SCSP", "Initial(600[rpm])<-Default setting by user"),
                 ("MESM", "Measuring by Normal Mode" if self._stream else "IDLE"),
-                ("SBPS", f"{self.baudrate}[bps]<-Default setting by user"),
+                ("SBPS", f"{self.rs232_baud}[bps]<-Default setting by user"),
                 ("TIME", f"{self.clock_ms(now):06X}"),
                 ("STAT", "Sensor works well."),
             )
@@ -324,7 +336,7 @@ class UrgEmulator(DeviceEmulator):
             self._reply(line, "02" if _is_number(args) else "01", now=now)
             return
         rate = int(args)
-        if self.usb:  # accepted, but only the RS-232 port would change (SPEC p16)
+        if self.usb:  # acknowledged, but the USB port has no rate to change (SPEC p16)
             self._reply(line, "00", now=now)
             return
         if rate == self._baudrate:
@@ -413,28 +425,41 @@ class UrgEmulator(DeviceEmulator):
         return cluster_values(raw, cluster)
 
     def _produce(self, now: float) -> None:
+        """Queue the scans due by ``now``. The wire is idle since :attr:`wire_free`; each
+        time it frees, the newest completed scan goes out and older unsent ones are lost
+        (a slow RS-232 line cannot carry 10 scans/s; the unit sends its latest, it does
+        not fall ever further behind). On USB every scan gets out."""
         requests = ([self._stream] if self._stream else []) + self._singles
         if not requests:
             return
+        on = self._on(now)
+        byte_s = BITS_PER_BYTE / self._baudrate
         for req in requests:
             ready = (req.last + 1) * STEP_TIME_S
-            latest = math.floor((now - ready - self._on(now)) / SCAN_PERIOD_S)
-            if latest < req.next_cycle:
-                continue
-            start = max(req.next_cycle, latest - MAX_BACKLOG_SCANS + 1)
-            for k in range(start, latest + 1):
-                if not self._deliver(req, k, ready):
+            every = req.skip + 1 if req.stream else 1
+            wire = self.wire_free
+            while True:
+                done = math.floor((wire - ready - on) / SCAN_PERIOD_S)  # newest complete
+                newest = req.first_cycle + math.floor((done - req.first_cycle) / every) * every
+                following = (
+                    req.first_cycle + -(-(req.next_cycle - req.first_cycle) // every) * every
+                )
+                k = max(newest, following)
+                due = self._cycle_start(k) + ready
+                if due > now:
                     break
-            req.next_cycle = latest + 1
+                size = self._deliver(req, k, ready)
+                req.next_cycle = k + 1
+                if size is None:
+                    break
+                wire = max(due, wire) + size * byte_s
 
-    def _deliver(self, req: _Request, k: int, ready: float) -> bool:
-        """Send cycle ``k`` of ``req``; False once the request is finished."""
+    def _deliver(self, req: _Request, k: int, ready: float) -> int | None:
+        """Send cycle ``k`` of ``req``; its size in bytes, None once the request is over."""
         t0 = self._cycle_start(k)
         if req.stream:
             if self._stream is not req:
-                return False
-            if (k - req.first_cycle) % (req.skip + 1):
-                return True
+                return None
             if not req.unlimited:
                 req.remaining -= 1
             echo = f"{req.head[:13]}{0 if req.unlimited else req.remaining:02d}{req.tag}"
@@ -453,8 +478,8 @@ class UrgEmulator(DeviceEmulator):
         if req.stream and not req.unlimited and req.remaining == 0:
             self._stream = None
             self.laser_on = False
-            return False
-        return req.stream
+            return None
+        return len(msg) if req.stream else None
 
 
 _HANDLERS = {
@@ -477,7 +502,8 @@ OPTIONS = ("scip", "usb", "baud", "clock_ms", "bad_seri", "pose")
 
 
 def make_emulator(options: Mapping[str, str], source: RangeSource | None = None) -> UrgEmulator:
-    """Build from URL/CLI options: ``scip`` (1.1|2.0), ``usb`` (1|0), ``baud``, ``clock_ms``
+    """Build from URL/CLI options: ``scip`` (1.1|2.0), ``usb`` (1 = USB, any baud works, the
+    default; 0 = the RS-232 port), ``baud`` (the RS-232 rate at power-up), ``clock_ms``
     (clock value at power-on, e.g. 16777000 to see the 24-bit wrap soon), ``bad_seri``
     (1: wrong SERI sum in VV, as some units), ``pose`` ("x,y,yaw_deg" in the box room).
     ``source`` (e.g. from ``edgeloc.sim``) replaces the box room."""

@@ -9,8 +9,24 @@ URL grammar: ``<scheme>://[name][?option=value&…]``. ``name`` tells several em
 devices apart; options are the fault keys of :class:`~.base.FaultSpec` plus the device's
 own (see its ``make_emulator``). Unknown options fail the open with the known ones listed.
 
-The emulator runs in-process, advanced on every port call with the real monotonic clock,
-so no thread is involved. Port semantics follow pyserial's POSIX port: ``timeout=0`` reads
+The emulator runs in-process, advanced on every port call, so no thread is involved.
+
+Time: every port call reads the port's clock (``time.monotonic`` unless injected) and a
+blocking read waits with its ``sleep``. Inject both to run a driver and its device in
+simulated time, faster than real time and deterministic (seeded faults then hit the same
+bytes on every run)::
+
+    sim = SimClock()                    # any () -> float plus a sleep(dt) that advances it
+    install_device("urg04lx://a", UrgEmulator(), clock=sim, sleep=sim.sleep)
+    port = serial.serial_for_url("urg04lx://a", timeout=0.1)   # runs on sim time
+
+    # or per port, for a device built from the URL:
+    port = serial.serial_for_url("urg04lx://b?garble=0.01", clock=sim, sleep=sim.sleep)
+
+A port given no clock uses its device's (the installed one, or that of the port that
+first built the device from its URL), else the real one. A read that waits on a clock
+nobody advances (``sleep`` did not move it) returns what it has: in frozen time no byte
+can arrive. Port semantics follow pyserial's POSIX port: ``timeout=0`` reads
 do not block, ``timeout>0`` block up to that long, ``None`` blocks until ``size`` bytes.
 An unplug looks like a real USB unplug: reads raise ``SerialException("device reports
 readiness to read but returned no data …")``, writes raise EIO, and opening fails with
@@ -54,11 +70,17 @@ def register_url_handlers() -> None:
         serial.protocol_handler_packages.append(PROTOCOL_PACKAGE)
 
 
+Clock = Callable[[], float]
+Sleep = Callable[[float], None]
+
+
 @dataclass
 class _Device:
     line: EmulatedLine
     port: EmulatorSerial | None = None
     installed: bool = False  # put there by install_device: kept across close/reopen
+    clock: Clock | None = None  # the device's time base (ports without their own use it)
+    sleep: Sleep | None = None
 
 
 _devices: dict[str, _Device] = {}
@@ -76,10 +98,26 @@ def open_ports() -> list[EmulatorSerial]:
     return [p for p in _ports if p.is_open]
 
 
-def install_device(url: str, emulator: DeviceEmulator, faults: FaultSpec | None = None) -> None:
+def install_device(
+    url: str,
+    emulator: DeviceEmulator,
+    faults: FaultSpec | None = None,
+    *,
+    clock: Clock | None = None,
+    sleep: Sleep | None = None,
+) -> None:
     """Put a ready-made emulator behind ``url`` (e.g. one fed by a running simulation),
-    so the next ``serial_for_url(url)`` talks to it instead of building one from the URL."""
-    _devices[url] = _Device(EmulatedLine(emulator, faults or FaultSpec()), installed=True)
+    so the next ``serial_for_url(url)`` talks to it instead of building one from the URL.
+
+    ``clock`` (monotonic seconds) and ``sleep`` (waits, and advances a simulated clock)
+    are the device's time base: ports opened on ``url`` without their own use them.
+    Without a clock the port's (default: the real one) is used.
+    """
+    if sleep is not None and clock is None:
+        raise ValueError("install_device: a sleep without a clock has nothing to advance")
+    _devices[url] = _Device(
+        EmulatedLine(emulator, faults or FaultSpec()), installed=True, clock=clock, sleep=sleep
+    )
 
 
 def forget_devices() -> None:
@@ -88,16 +126,32 @@ def forget_devices() -> None:
 
 
 class EmulatorSerial(SerialBase):
-    """A pyserial port whose other end is an in-process device emulator."""
+    """A pyserial port whose other end is an in-process device emulator.
+
+    Takes pyserial's arguments plus ``clock`` and ``sleep`` (keyword only, through
+    ``serial.serial_for_url(url, clock=…, sleep=…)``): the time base of this port, see the
+    module docstring.
+    """
 
     SCHEME: ClassVar[str] = ""
     MAKE_EMULATOR: ClassVar[MakeEmulator]
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, clock: Clock | None = None, sleep: Sleep | None = None, **kwargs: Any
+    ) -> None:
+        if sleep is not None and clock is None:
+            raise ValueError("a sleep without a clock has nothing to advance")
         self._rx = bytearray()
         self._device: _Device | None = None
-        self._clock: Callable[[], float] = time.monotonic
+        self._own_clock = clock is not None
+        self._clock: Clock = clock or time.monotonic
+        self._sleep: Sleep = sleep or time.sleep
         super().__init__(*args, **kwargs)
+
+    @property
+    def clock(self) -> Clock:
+        """The time base this port (and the device behind it) runs on."""
+        return self._clock
 
     # -- open/close --------------------------------------------------------------------------
 
@@ -109,8 +163,10 @@ class EmulatorSerial(SerialBase):
         url = str(self._port)
         entry = _devices.get(url)
         if entry is None:
-            entry = _Device(self._build_line(url))
+            entry = _Device(self._build_line(url), clock=self._clock, sleep=self._sleep)
             _devices[url] = entry
+        elif not self._own_clock and entry.clock is not None:
+            self._clock, self._sleep = entry.clock, entry.sleep or time.sleep
         now = self._clock()
         if not entry.line.plugged(now):
             raise SerialException(
@@ -192,14 +248,17 @@ class EmulatorSerial(SerialBase):
             self._pump("read")
             if len(self._rx) >= size or timeout == 0:
                 break
+            before = self._clock()
             if deadline is not None:
-                left = deadline - self._clock()
+                left = deadline - before
                 if left <= 0:
                     break
             else:
                 left = 0.01
             byte_time = 10.0 / self._baudrate
-            time.sleep(min(left, max(byte_time, 0.0005), 0.005))
+            self._sleep(min(left, max(byte_time, 0.0005), 0.005))
+            if self._clock() <= before:
+                break  # a simulated clock nobody advances: no byte can arrive
         out = bytes(self._rx[:size])
         del self._rx[:size]
         return out
@@ -209,7 +268,9 @@ class EmulatorSerial(SerialBase):
         data = bytes(data)
         self._pump("write")
         now = self._clock()
-        line.host_sends(data, self._baudrate, now + len(data) * 10 / self._baudrate)
+        # a USB port (any_baud) has no line rate: the bytes arrive at once
+        wire = 0.0 if line.emulator.any_baud else len(data) * 10 / self._baudrate
+        line.host_sends(data, self._baudrate, now + wire)
         return len(data)
 
     def flush(self) -> None:
