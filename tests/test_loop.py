@@ -187,11 +187,19 @@ def test_ticks_feed_the_stack_and_publish():
 
 def test_camera_work_is_dropped_first_when_over_budget():
     # Each frame costs 45 ms of a 100 ms tick; the budget is 60 %: one frame fits, not three.
+    # The second is admitted by the first one's cost, read after that frame's stage closed:
+    # 45 ms spent + 45 ms expected > 60 ms, so it is dropped (and so is the third).
     r = rig(camera_frames=3, vision_cost=0.045)
     r.loop.tick()
-    assert r.vision.calls == 2  # the second starts at 45 ms < 60 ms, the third at 90 ms does not
-    assert r.loop.counters.camera_dropped == 1
+    assert r.vision.calls == 1
+    assert r.loop.counters.camera_dropped == 2
     assert len(r.stack.scans) == 1  # lasers and AMCL always run
+
+
+def test_cheap_frames_all_fit_the_budget():
+    r = rig(camera_frames=3, vision_cost=0.015)  # 3 x 15 ms: each next one still fits 60 ms
+    r.loop.tick()
+    assert r.vision.calls == 3 and r.loop.counters.camera_dropped == 0
 
 
 def test_stale_localization_holds_the_base_and_recovery_releases_it():

@@ -203,6 +203,19 @@ class VisionResult:
     observations: tuple[Observation, ...]
     fix: RobotFix | None
     rejections: tuple[Rejection, ...]
+    #: per code that reached the depth stage: share of its sheet with a valid depth reading
+    #: (0 … 1; 0 without a depth frame). The runtime counts frames with holes from it.
+    depth_coverage: tuple[float, ...] = ()
+
+    @property
+    def pnp_fallbacks(self) -> int:
+        """Accepted codes posed from their corners alone (too little depth for the plane)."""
+        return sum(o.camera.method == "pnp" for o in self.observations)
+
+    @property
+    def depth_fallbacks(self) -> int:
+        """Codes whose depth was unusable: posed by PnP, or rejected for lack of depth."""
+        return self.pnp_fallbacks + sum(r.reason is Reject.NO_DEPTH for r in self.rejections)
 
 
 class VisionPipeline:
@@ -228,6 +241,8 @@ class VisionPipeline:
         self._fix_limits = params.fix_limits()
         # last frame's depth plane per tracked code: the start of this frame's refit
         self._planes: dict[str, Plane] = {}
+        #: share of the code's sheet with valid depth at the last :meth:`camera_pose`
+        self.last_depth_coverage = math.nan
         self._tracker = (
             qr.Tracker(
                 margin=params.tracker_margin,
@@ -299,7 +314,9 @@ class VisionPipeline:
     def camera_pose(
         self, det: qr.Detection, depth: NDArray | None, registered: bool | None = None
     ) -> CameraLandmark:
-        """Stage 2: ``T_camera_landmark`` of one detection; raises :class:`PoseRejected`."""
+        """Stage 2: ``T_camera_landmark`` of one detection; raises :class:`PoseRejected`.
+        Sets :attr:`last_depth_coverage` (NaN for the paper's corner lookup)."""
+        self.last_depth_coverage = math.nan
         if self.params.depth_method == "paper" or self.params.mode == "paper":
             return self._paper_camera_pose(det, depth, registered)
         return self._plane_camera_pose(det, depth, registered)
@@ -311,6 +328,7 @@ class VisionPipeline:
         corners = det.corners
         sigma_px = max(p.corner_sigma_px, det.corner_sigma_px if det.refined else 0.7)
         plane = None
+        self.last_depth_coverage = 0.0
         if depth is not None:
             h, w = np.shape(depth)
             # The whole sheet is flat: fit over the symbol and most of its quiet zone.
@@ -331,6 +349,8 @@ class VisionPipeline:
             )
             inside = _inside_quad(uv, sheet)
             pts = pts[inside]
+            samples = _quad_area(sheet) / (stride * stride)
+            self.last_depth_coverage = min(1.0, len(pts) / max(samples, 1.0))
             if len(pts) >= p.min_depth_points:
                 z = float(np.partition(pts[:, 2], len(pts) // 2)[len(pts) // 2])
                 tol = max(p.plane_inlier_m, 2.5 * quantisation_step(cam.disparity, z))
@@ -427,6 +447,7 @@ class VisionPipeline:
         """
         dets = self.detect(rgb)
         rejections: list[Rejection] = []
+        coverage: list[float] = []
         candidates: list[tuple[qr.Detection, LandmarkPose, CameraLandmark, LandmarkFix]] = []
         for det in dets:
             try:
@@ -453,6 +474,9 @@ class VisionPipeline:
             except PoseRejected as exc:
                 rejections.append(Rejection(det.payload, exc.reason, exc.detail))
                 continue
+            finally:
+                if not math.isnan(self.last_depth_coverage):
+                    coverage.append(self.last_depth_coverage)
             fix = landmark_fix(
                 det.payload,
                 landmark.matrix(),
@@ -479,12 +503,18 @@ class VisionPipeline:
         fix = None
         if kept_fixes:
             fix = plain_average(kept_fixes) if self.params.mode == "paper" else fuse(kept_fixes)
-        return VisionResult(tuple(dets), observations, fix, tuple(rejections))
+        return VisionResult(tuple(dets), observations, fix, tuple(rejections), tuple(coverage))
 
 
 def _shrink(corners: NDArray[np.float64], factor: float) -> NDArray[np.float64]:
     c = corners.mean(axis=0)
     return c + (corners - c) * factor
+
+
+def _quad_area(quad: NDArray[np.float64]) -> float:
+    """Area of a simple polygon (shoelace), in px²."""
+    x, y = quad[:, 0], quad[:, 1]
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
 
 
 def _inside_quad(uv: NDArray[np.float64], quad: NDArray[np.float64]) -> NDArray[np.bool_]:

@@ -3,13 +3,22 @@
 Every case drives the whole loop (:func:`edgeloc.runtime.simjob.build`) tick by tick with
 the fault injected (:mod:`edgeloc.runtime.faults`) and measures, per tick:
 
-- the wall time of ``loop.tick()`` (the loop must never block longer than one period;
-  the first ``warmup_s`` of simulated time, with its one-off imports, is not counted),
+- the wall time of ``loop.tick()`` and its length on the loop's clock (the loop must
+  never block longer than one period; the first ``warmup_s`` of simulated time, with its
+  one-off imports, is not counted), and how far each tick started behind its slot,
 - the position error against the true pose,
 - whether the status said anything but ``ok`` (time degraded) and whether localization
   was stale, and if so whether the base was held,
-- the device states, the loop counters and each driver's link counters, from which
-  :func:`evidence` decides whether the fault shows in the status.
+- what the published STATUS RECORD says: device states, each device's health (supervision
+  and link counters) and the loop's fault counters, from which :func:`evidence` decides
+  whether the fault shows. Only the record and ``loop.summary()`` are read, never the
+  drivers: the evidence is what an operator sees.
+
+An injected CPU load (``cpu:STAGE=D``) costs the loop's clock its time as well as wall
+time, as an overloaded CPU would. A load of a period or more per tick makes every tick
+overrun by construction; such a case passes when every overrun is reported in the record
+and the loop drops the lag instead of accumulating it (each tick starts within one period
+of its slot).
 
 Recovery time: from the end of the fault (its moment for a kidnapping or an odometry
 jump) until the last tick whose error exceeded ``bound_m`` or that was not localized;
@@ -74,17 +83,16 @@ class Observation:
     errors: list[tuple[float, float, bool]] = field(default_factory=list)  # t, error, localized
     states: set[tuple[str, str]] = field(default_factory=set)
     summaries: set[str] = field(default_factory=set)
-    drivers: dict[tuple[str, int], dict[str, int]] = field(default_factory=dict)
+    health: dict[str, dict[str, Any]] = field(default_factory=dict)  # the last record's
+    counters: dict[str, Any] = field(default_factory=dict)  # the last record's
     lost_ticks: int = 0
+    max_lag_s: float = 0.0  # how late a tick started after its slot (loop clock)
+    overran_ticks: int = 0  # ticks longer than a period on the loop's clock
 
     def link_counters(self, device: str) -> dict[str, int]:
-        """Link counters of ``device`` summed over every driver instance (reopens)."""
-        out: dict[str, int] = {}
-        for (name, _), counters in self.drivers.items():
-            if name == device:
-                for k, v in counters.items():
-                    out[k] = out.get(k, 0) + int(v)
-        return out
+        """The integer counters the status record shows for ``device`` (cumulative: the
+        supervisor sums them over every driver instance)."""
+        return {k: int(v) for k, v in self.health.get(device, {}).items() if isinstance(v, int)}
 
 
 @dataclass(frozen=True)
@@ -107,11 +115,25 @@ class CaseResult:
     evidence: str
     bounded: bool
 
+    overload: bool = False  # the injected load alone exceeds a period: ticks overrun
+    overran_ticks: int = 0  # ticks longer than a period on the loop's clock
+    overruns_reported: int = 0  # overruns the status record counted
+    max_lag_ms: float = 0.0  # latest start of a tick after its slot (loop clock)
+    lag_bounded: bool = True  # every tick started within one period of its slot
+
+    @property
+    def paced(self) -> bool:
+        """No tick blocked; or, under a load that makes ticks overrun by construction,
+        every overrun reported in the record and the lag dropped, not accumulated."""
+        if not self.overload:
+            return self.blocked_ticks == 0
+        return self.overruns_reported >= self.overran_ticks and self.lag_bounded
+
     @property
     def ok(self) -> bool:
         return (
             self.survived
-            and self.blocked_ticks == 0
+            and self.paced
             and self.held_when_stale
             and bool(self.evidence)
             and self.bounded
@@ -120,6 +142,7 @@ class CaseResult:
     def to_json(self) -> dict[str, Any]:
         out = dict(self.__dict__)
         out["ok"] = self.ok
+        out["paced"] = self.paced
         for k in ("recovery_s", "max_error_m", "final_error_m"):
             v = out[k]
             out[k] = None if v is None or not math.isfinite(v) else round(v, 3)
@@ -144,13 +167,18 @@ def run_case(
     wall0 = time.monotonic()
     run = build(cfg, opts, world)
     schedule(run.scenario)
+    if injection.stage_delay is not None and not opts.wire:
+        _charge_the_clock(injection.stage_delay, run.clock)
     obs = Observation(run.loop.period, warmup_s)
     survived, error = True, ""
+    clock, rate = run.loop.clock, run.loop.rate
     try:
         while run.scenario.now < duration_s and not run.scenario.route_done:
+            c0 = clock.now()
+            lag = c0 - (rate.start + rate.slot * rate.period)
             t0 = perf()
             record = run.loop.tick()
-            _observe(obs, run, record, perf() - t0)
+            _observe(obs, run, record, perf() - t0, clock.now() - c0, lag)
             run.loop.rate.wait()
     except Exception as exc:  # the campaign's question is exactly whether this happens
         survived, error = False, f"{type(exc).__name__}: {exc}"
@@ -162,7 +190,26 @@ def run_case(
     return _result(context, obs, survived, error)
 
 
-def _observe(obs: Observation, run: Any, record: dict[str, Any], tick_s: float) -> None:
+def _charge_the_clock(delay: faultspec.StageDelay, clock: Any) -> None:
+    """Make an injected stage delay cost simulated time too (the world moves on while the
+    CPU is busy), so the loop's clock, its fixed rate and its overrun count see it."""
+    wall = delay.sleep
+
+    def sleep(seconds: float) -> None:
+        wall(seconds)
+        clock.sleep_until(clock.now() + seconds)
+
+    delay.sleep = sleep
+
+
+def _observe(
+    obs: Observation,
+    run: Any,
+    record: dict[str, Any],
+    tick_s: float,
+    clock_s: float = 0.0,
+    lag_s: float = 0.0,
+) -> None:
     t = run.scenario.now
     obs.ticks += 1
     true = run.scenario.true_pose
@@ -173,14 +220,14 @@ def _observe(obs: Observation, run: Any, record: dict[str, Any], tick_s: float) 
         for name, state in record["devices"].items():
             obs.states.add((name, state))
         obs.summaries.add(record["status"].split(":")[0])
-    for name, device in run.loop.devices().items():
-        driver = _link_driver(device.driver)
-        if driver is not None:
-            obs.drivers[(name, id(driver))] = driver.counters.as_dict()
+    obs.health = record.get("health", {})
+    obs.counters = record.get("counters", {})
     stale = record["status"].startswith("stale")
+    obs.overran_ticks += clock_s > obs.period_s + 1e-9
     if t >= obs.warmup_s:
-        obs.max_tick_s = max(obs.max_tick_s, tick_s)
-        obs.blocked_ticks += tick_s > obs.period_s
+        obs.max_tick_s = max(obs.max_tick_s, tick_s, clock_s)
+        obs.blocked_ticks += max(tick_s, clock_s) > obs.period_s
+        obs.max_lag_s = max(obs.max_lag_s, lag_s)
         obs.degraded_ticks += record["status"] != "ok"
     obs.lost_ticks += record["status"].startswith("lost")
     if stale:
@@ -203,14 +250,6 @@ class _Context:
     wall0: float
 
 
-def _link_driver(device: Any) -> Any:
-    """The serial driver with ``counters`` inside a runtime adapter (or None)."""
-    for candidate in (device, getattr(device, "driver", None)):
-        if hasattr(getattr(candidate, "counters", None), "as_dict"):
-            return candidate
-    return None
-
-
 def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseResult:
     spec, opts, sim_s, summary, injection = c.spec, c.opts, c.sim_s, c.summary, c.injection
     end, bound_m, wall0 = c.end, c.bound_m, c.wall0
@@ -225,6 +264,7 @@ def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseRe
         recovery = math.inf
     else:
         recovery = max(0.0, bad[-1] - end) if bad else 0.0
+    cpu_load = sum(float(f.value) for f in injection.plan.faults if f.name == "cpu")
     kidnapped = any(f.name == "kidnap" for f in injection.plan.faults)
     after = [e for t, e, _ in errors if t >= end + (recovery or 0.0)] if kidnapped else []
     bounded = (
@@ -250,6 +290,11 @@ def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseRe
         held_when_stale=obs.stale_unheld == 0,
         evidence="; ".join(evidence(injection.plan, obs, summary)),
         bounded=bounded,
+        overload=cpu_load >= obs.period_s,
+        overran_ticks=obs.overran_ticks,
+        overruns_reported=int(summary.get("overruns", 0)),
+        max_lag_ms=round(obs.max_lag_s * 1e3, 1),
+        lag_bounded=obs.max_lag_s < obs.period_s,
     )
 
 
@@ -268,37 +313,55 @@ def evidence(plan: faultspec.FaultPlan, obs: Observation, summary: dict[str, Any
     return found
 
 
+def _counter(obs: Observation, summary: dict[str, Any], name: str) -> int:
+    """A loop counter as the last status record (else the loop summary) shows it."""
+    return int(obs.counters.get(name, summary.get(name, 0)) or 0)
+
+
 def _evidence_of(f: faultspec.Fault, obs: Observation, summary: dict[str, Any]) -> str:
+    """Where fault ``f`` shows in what the loop published: the status records (device
+    states, each device's health and link counters, the loop's counters) and
+    ``loop.summary()`` (stage timings, decisions). "" if it shows nowhere."""
     device = {"odometry": "base"}.get(f.target, f.target)
     states = sorted(s for n, s in obs.states if n == device and s != "up")
+    state = f"{device} state {'/'.join(states)}" if states else ""
+    link = obs.link_counters(device)
     if f.name in ("garble", "drop"):
-        link = obs.link_counters(device)
-        hits = {
-            k: link.get(k, 0)
-            for k in ("checksum_errors", "dropped_bytes", "timeouts", "bad_scans")
-            if link.get(k, 0)
-        }
+        keys = ("checksum_errors", "dropped_bytes", "timeouts", "bad_scans", "frame_errors")
+        hits = {k: link[k] for k in keys if link.get(k)}
         return f"{device} " + " ".join(f"{k}={v}" for k, v in hits.items()) if hits else ""
     if f.name == "unplug" or (f.name == "silent" and f.value == "always"):
-        link = obs.link_counters(device)
-        parts = [f"{device} state {'/'.join(states)}"] if states else []
-        if link.get("disconnects") or link.get("timeouts"):
+        parts = [state] if state else []
+        if link.get("disconnects") or link.get("timeouts") or link.get("failures"):
             parts.append(f"disconnects={link.get('disconnects', 0)}")
         return ", ".join(parts)
     if f.name == "silent":
-        return f"{device} state {'/'.join(states)}" if states else ""
+        if state:
+            return state
+        stalled = link.get("stalled", 0)
+        return f"{device} stalled={stalled}" if stalled else ""
     if f.name == "cpu":
         stage = summary.get("stages", {}).get(f.target, {})
         worst = float(stage.get("max_ms", 0.0))
-        return f"{f.target} stage max {worst:.0f} ms" if worst >= 1e3 * f.value * 0.9 else ""
-    if f.name in ("kidnap", "odom_jump"):
+        if worst < 1e3 * f.value * 0.9:
+            return ""
+        overruns = _counter(obs, summary, "overruns")
+        return f"{f.target} stage max {worst:.0f} ms" + (
+            f", overruns={overruns}" if overruns else ""
+        )
+    if f.name == "odom_jump":
+        jumps = _counter(obs, summary, "odometry_jumps")
+        return f"odometry_jumps={jumps}" if jumps else ""
+    if f.name == "kidnap":
         parts = [s for s in ("lost", "stale") if s in obs.summaries]
         resets = summary.get("decisions", {}).get("reset", 0)
         if resets:
             parts.append(f"resets={resets}")
         return "status " + ", ".join(parts) if parts else ""
     if f.name == "nan_depth":
-        return ""  # the loop's status carries nothing about depth (see the report)
+        names = ("depth_holes", "depth_fallbacks", "pnp_fallbacks")
+        hits = {k: _counter(obs, summary, k) for k in names}
+        return " ".join(f"{k}={v}" for k, v in hits.items() if v)
     return ""
 
 
@@ -349,6 +412,11 @@ def table_rows(results: Sequence[CaseResult]) -> list[tuple[str, ...]]:
         else:
             recovery = f"{r.recovery_s:.1f} s"
         blocked = f" ({r.blocked_ticks} >1 tick)" if r.blocked_ticks else ""
+        if r.overload:  # overruns by construction: reported, and no lag accumulated?
+            blocked = (
+                f" (overload: {r.overran_ticks} overran, {r.overruns_reported} reported,"
+                f" lag <= {r.max_lag_ms:.0f} ms)"
+            )
         stale = f" ({r.stale_s:.1f} s stale)" if r.stale_s else ""
         rows.append(
             (

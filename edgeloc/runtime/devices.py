@@ -1,5 +1,6 @@
 """Real drivers behind the loop's interfaces: each adapter opens its driver from config and
-turns the driver's messages into :mod:`edgeloc.runtime.messages`.
+turns the driver's messages into :mod:`edgeloc.runtime.messages`, and offers the driver's
+link counters (``link_counters()``) for the status.
 
 The drivers know nothing of the runtime; these adapters are the only glue. Each one is
 opened through a :class:`~edgeloc.runtime.supervisor.Supervised` wrapper, so a missing or
@@ -15,9 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from edgeloc.core.sensor_model import RangeScan
 from edgeloc.runtime.config import Config
-from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample
+from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample, beam_layout, scan_sample
 from edgeloc.runtime.settings.robot import CameraSettings, RobotSettings
 
 log = logging.getLogger(__name__)
@@ -41,19 +41,15 @@ class LaserAdapter:
         self.range_max = range_max
 
     def poll(self) -> list[ScanSample]:
-        out = []
-        for s in self.driver.poll():
-            angles = np.asarray(s.angles, dtype=np.float64)
-            step = float(angles[1] - angles[0]) if angles.size > 1 else 0.0
-            scan = RangeScan(
-                ranges=np.asarray(s.ranges, dtype=np.float64),
-                angle_min=float(angles[0]),
-                angle_increment=step,
-                range_max=self.range_max,
-                mount=self.mount,
+        return [
+            scan_sample(
+                s.stamp, self.name, s.ranges, beam_layout(s.angles), self.range_max, self.mount
             )
-            out.append(ScanSample(float(s.stamp), self.name, scan))
-        return out
+            for s in self.driver.poll()
+        ]
+
+    def link_counters(self) -> dict[str, int]:
+        return self.driver.counters.as_dict()
 
     def close(self) -> None:
         self.driver.close()
@@ -85,6 +81,9 @@ class BaseAdapter:
 
     def release(self) -> None:
         self.held = False
+
+    def link_counters(self) -> dict[str, int]:
+        return self.driver.counters.as_dict()
 
     def close(self) -> None:
         self.driver.close()  # the driver stops and brakes the base on close
@@ -118,6 +117,16 @@ class KinectAdapter:
 
     def poll(self) -> list[FrameSample]:
         return [FrameSample(f.received, f.rgb, f.depth_m, True) for f in self.driver.poll()]
+
+    def link_counters(self) -> dict[str, int]:
+        s = self.driver.stats
+        return {
+            "frames": s.frames,
+            "dropped": s.dropped,
+            "unpaired": s.unpaired,
+            "restarts": s.restarts,
+            "leaked_threads": s.leaked_threads,
+        }
 
     def close(self) -> None:
         self.driver.close()

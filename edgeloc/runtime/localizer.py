@@ -3,6 +3,12 @@
 Holds the latest odometry, feeds AMCL the newest scans, hands every vision fix to the
 configured fusion policy (``off``, ``paper`` or ``gated``) and answers the current pose:
 the AMCL estimate carried forward with odometry since its last update.
+
+Odometry is checked first (:class:`OdometryGuard`): a step no skid-steer base can make in
+the time between two reports is counted as an odometry jump and replaced by the motion of
+the last plausible step, so AMCL (and everything carried forward with odometry) never sees
+it. The odometry the stack holds is therefore the *guarded* pose: the raw pose with every
+rejected jump taken out.
 """
 
 from __future__ import annotations
@@ -15,8 +21,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from edgeloc.core.amcl import Amcl, AmclParams
+from edgeloc.core.geometry import se2_between, se2_compose, se2_inverse
 from edgeloc.core.map import OccupancyMap
 from edgeloc.runtime.messages import OdomSample, ScanSample
+from edgeloc.runtime.settings.odometry_check import OdometryCheck
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +37,61 @@ class FusionPolicy(Protocol):
     def counters(self) -> dict[str, int]: ...
 
 
+class OdometryGuard:
+    """Raw odometry poses in, guarded poses out: implausible steps are taken out.
+
+    The guarded pose is ``offset ∘ raw``; a rejected step moves ``offset`` so that the
+    guarded pose advances by the last plausible step instead (scaled to the interval, at
+    most one step: the base keeps roughly its speed across one report), and every later
+    step is the raw one again.
+    """
+
+    def __init__(self, check: OdometryCheck | None = None) -> None:
+        self.check = check or OdometryCheck()
+        self._max_turn = math.radians(self.check.max_turn_rate)
+        self._slack_yaw = math.radians(self.check.slack_deg)
+        self.offset = np.zeros(3)
+        self.jumps = 0
+        self.last_jump: np.ndarray | None = None  # the rejected step (robot frame)
+        self._raw: np.ndarray | None = None
+        self._t: float | None = None
+        self._guarded: np.ndarray | None = None
+        self._step = np.zeros(3)  # the last plausible step and its interval
+        self._step_dt = 0.0
+
+    def plausible(self, step: np.ndarray, dt: float) -> bool:
+        c = self.check
+        dt = max(dt, c.min_interval_s)
+        reach = c.margin * c.max_speed * dt + c.slack_m
+        turn = c.margin * self._max_turn * dt + self._slack_yaw
+        return math.hypot(step[0], step[1]) <= reach and abs(step[2]) <= turn
+
+    def __call__(self, t: float, raw: np.ndarray) -> np.ndarray:
+        raw = np.asarray(raw, dtype=np.float64)
+        if self._raw is None or self._t is None or self._guarded is None:
+            guarded = se2_compose(self.offset, raw)
+        else:
+            step = se2_between(self._raw, raw)
+            dt = t - self._t
+            if not self.check.enabled or self.plausible(step, dt):
+                guarded = se2_compose(self.offset, raw)
+                self._step, self._step_dt = step, dt
+            else:
+                self.jumps += 1
+                self.last_jump = step
+                scale = min(1.0, dt / self._step_dt) if self._step_dt > 0 else 0.0
+                guarded = se2_compose(self._guarded, self._step * scale)
+                self.offset = se2_compose(guarded, se2_inverse(raw))
+                log.warning(
+                    "odometry jump of %.2f m / %.0f° in %.2f s ignored",
+                    math.hypot(step[0], step[1]),
+                    math.degrees(step[2]),
+                    dt,
+                )
+        self._raw, self._t, self._guarded = raw, t, guarded
+        return guarded
+
+
 class LocalizationStack:
     def __init__(
         self,
@@ -38,8 +101,10 @@ class LocalizationStack:
         *,
         fusion: FusionPolicy | None = None,
         lost_sigma_m: float = 1.0,
+        odometry_check: OdometryCheck | None = None,
     ) -> None:
         self.amcl = Amcl(grid, params, rng)
+        self.odometry_guard = OdometryGuard(odometry_check)
         self.fusion = fusion
         self.lost_sigma_m = lost_sigma_m
         self.odom: np.ndarray | None = None
@@ -66,9 +131,10 @@ class LocalizationStack:
     # ------------------------------------------------------------------ inputs
 
     def on_odometry(self, sample: OdomSample) -> None:
+        pose = self.odometry_guard(sample.t, sample.pose)
         if self.odom is None:
-            self.amcl.move_to(sample.pose)
-        self.odom = sample.pose
+            self.amcl.move_to(pose)
+        self.odom = pose
         self.odom_t = sample.t
 
     def on_scans(self, t: float, scans: Sequence[ScanSample]) -> bool:
@@ -102,6 +168,7 @@ class LocalizationStack:
             "updates": self.updates,
             "lost": sigma > self.lost_sigma_m,
             "random_fraction": round(self.amcl.random_fraction, 4),
+            "odometry_jumps": self.odometry_guard.jumps,
         }
         if self.fusion is not None:
             out["fusion"] = self.fusion.counters()

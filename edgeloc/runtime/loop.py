@@ -8,7 +8,8 @@ Each control tick (default 10 Hz):
 3. camera frames that arrived since the last tick → the vision pipeline → landmark fix →
    fusion policy, oldest first, as long as the tick's budget allows (camera work is what
    gets dropped when a tick runs long; the drops are counted),
-4. the pose, its covariance, the status and the stage timings → every sink,
+4. the pose, its covariance, the status, the stage timings and the fault counters (the
+   loop's own and each device's link counters, see :meth:`Loop.counters_view`) → every sink,
 5. safety: stale localization (no laser or landmark correction for ``stale_pose_s``)
    holds the base; the watchdog ping goes to systemd only from here, so a stalled loop
    stops the pings and gets restarted.
@@ -39,6 +40,11 @@ from edgeloc.runtime.settings.runtime import LoopSettings
 from edgeloc.runtime.supervisor import DeviceState, Supervised
 
 log = logging.getLogger(__name__)
+
+#: a code whose sheet has valid depth on less than this share counts as a depth hole
+#: (measured in the default world: clean frames never go below 0.71, 60 % blanked
+#: depth tiles never above 0.55)
+DEPTH_HOLE_COVERAGE = 0.6
 
 
 class Stack(Protocol):
@@ -82,6 +88,22 @@ class LoopCounters:
     stale_ticks: int = 0
     holds: int = 0
     decisions: dict[str, int] = field(default_factory=dict)
+    detections: int = 0  # codes decoded
+    depth_holes: int = 0  # frames with a code whose depth is mostly missing (NaN / no data)
+    depth_fallbacks: int = 0  # codes without usable depth (posed by PnP or rejected)
+    pnp_fallbacks: int = 0  # codes posed from their corners alone
+    rejections: dict[str, int] = field(default_factory=dict)  # reason -> codes rejected
+
+    def count_vision(self, result: Any) -> None:
+        """What a :class:`~edgeloc.core.vision.VisionResult` says about the frame."""
+        self.detections += len(getattr(result, "detections", ()))
+        self.pnp_fallbacks += int(getattr(result, "pnp_fallbacks", 0))
+        self.depth_fallbacks += int(getattr(result, "depth_fallbacks", 0))
+        coverage = getattr(result, "depth_coverage", ())
+        self.depth_holes += any(c < DEPTH_HOLE_COVERAGE for c in coverage)
+        for r in getattr(result, "rejections", ()):
+            reason = str(r.reason)
+            self.rejections[reason] = self.rejections.get(reason, 0) + 1
 
 
 class Loop:
@@ -178,12 +200,13 @@ class Loop:
             return
         budget = self.params.camera_budget * self.period
         min_gap = 1.0 / self.params.camera_max_hz if self.params.camera_max_hz > 0 else math.inf
-        vision = self.timer.stages.get("vision")
         processed = 0
         for frame in frames:
             # The first frame of a tick runs if the tick is within budget; each further one
             # only if the last frame's cost still fits (a slow vision stage must not push
-            # the tick past its period).
+            # the tick past its period). The stats are read here, after the previous frame's
+            # stage has closed and recorded its cost.
+            vision = self.timer.stages.get("vision")
             expected = vision.last_s if vision is not None and processed else 0.0
             if frame.t < self._next_camera - 1e-9 or self.perf() - started + expected > budget:
                 self.counters.camera_dropped += 1
@@ -192,7 +215,6 @@ class Loop:
             self.counters.camera_frames += 1
             processed += 1
             with self._stage("vision"):
-                vision = self.timer.stages.get("vision")
                 try:
                     result = self.vision.process(
                         frame.rgb, frame.depth, depth_registered=frame.depth_registered
@@ -201,6 +223,7 @@ class Loop:
                     self.counters.vision_errors += 1
                     log.warning("vision: frame at %.2f s skipped: %s", frame.t, exc)
                     continue
+            self.counters.count_vision(result)
             with self._stage("fusion"):
                 decision = self.stack.on_vision(frame.t, result)
             if getattr(result, "fix", None) is not None:
@@ -290,6 +313,29 @@ class Loop:
             "decision": self.last_decision,
             "timing_ms": self.timer.last_ms(),
             "overruns": self.rate.overruns,
+            "counters": self.counters_view(status["stack"]),
+            "health": {n: d.health.faults() for n, d in self.devices().items()},
+        }
+
+    def counters_view(self, stack: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The fault counters an operator sees in every record (cumulative since start):
+        the loop's own, and the stack's odometry jumps."""
+        c = self.counters
+        stack = self.stack.status() if stack is None else stack
+        return {
+            "overruns": self.rate.overruns,
+            "missed_slots": self.rate.missed_slots,
+            "camera_dropped": c.camera_dropped,
+            "vision_errors": c.vision_errors,
+            "detections": c.detections,
+            "fixes": c.fixes,
+            "depth_holes": c.depth_holes,
+            "depth_fallbacks": c.depth_fallbacks,
+            "pnp_fallbacks": c.pnp_fallbacks,
+            "rejections": dict(c.rejections),
+            "odometry_jumps": int(stack.get("odometry_jumps", 0)),
+            "stale_ticks": c.stale_ticks,
+            "holds": c.holds,
         }
 
     # ------------------------------------------------------------------ running
@@ -319,17 +365,15 @@ class Loop:
         self.sinks = []
 
     def summary(self) -> dict[str, Any]:
+        """The run so far: the record's counters plus rates, decisions, stage timings and
+        every device's full health (state, supervision and link counters)."""
         c = self.counters
         return {
+            **self.counters_view(),
             "ticks": c.ticks,
-            "overruns": self.rate.overruns,
             "overrun_rate": round(self.rate.overrun_rate, 4),
             "camera_frames": c.camera_frames,
-            "camera_dropped": c.camera_dropped,
-            "vision_errors": c.vision_errors,
-            "fixes": c.fixes,
             "decisions": dict(c.decisions),
-            "stale_ticks": c.stale_ticks,
-            "holds": c.holds,
             "stages": self.timer.summary(),
+            "devices": {n: d.health.as_dict() for n, d in self.devices().items()},
         }

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from edgeloc.core.sensor_model import RangeScan
 
@@ -43,3 +43,30 @@ class FrameSample:
     depth: NDArray[Any] = field(repr=False)
     depth_registered: bool | None = None
     truth: Any = field(default=None, repr=False, compare=False)  # simulator only
+
+
+def beam_layout(angles: ArrayLike) -> tuple[float, float]:
+    """``(angle_min, angle_increment)`` of evenly spaced beam angles (radians)."""
+    a = np.asarray(angles, dtype=np.float64)
+    return float(a[0]), float(a[1] - a[0]) if a.size > 1 else 0.0
+
+
+def scan_sample(
+    t: float,
+    device: str,
+    ranges: ArrayLike,
+    layout: tuple[float, float],
+    range_max: float,
+    mount: tuple[float, float, float],
+) -> ScanSample:
+    """A laser's ranges (metres, NaN = no return) as an AMCL-ready sample; ``layout`` is
+    :func:`beam_layout` of its beam angles. Real drivers and the simulator both use it."""
+    angle_min, increment = layout
+    scan = RangeScan(
+        ranges=np.asarray(ranges, dtype=np.float64),
+        angle_min=angle_min,
+        angle_increment=increment,
+        range_max=range_max,
+        mount=mount,
+    )
+    return ScanSample(float(t), device, scan)

@@ -5,6 +5,9 @@ Time: :class:`ScenarioClock` *is* the scenario's time. The loop's ``sleep_until`
 world forward, and camera frames are rendered as their 30 Hz moments pass, so the loop
 polls queues exactly as it polls a real driver's buffers. Rendering is simulator cost,
 kept out of the loop's own stage timings (``render_s`` counts it).
+
+Each device offers ``link_counters()`` like the real adapters, so the loop's status shows
+what the simulated devices lost (stalled or dropped camera frames, silent lasers).
 """
 
 from __future__ import annotations
@@ -13,10 +16,7 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from edgeloc.core.sensor_model import RangeScan
-from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample
+from edgeloc.runtime.messages import FrameSample, OdomSample, ScanSample, beam_layout, scan_sample
 
 if TYPE_CHECKING:
     from edgeloc.sim.scenario import Scenario
@@ -59,9 +59,15 @@ class SimBase:
         self.scenario = scenario
         self._paused_follower = None
         self.held = False
+        self.reports = 0
 
     def poll(self) -> list[OdomSample]:
-        return [OdomSample(r.stamp, r.pose) for r in self.scenario.poll_odometry()]
+        out = [OdomSample(r.stamp, r.pose) for r in self.scenario.poll_odometry()]
+        self.reports += len(out)
+        return out
+
+    def link_counters(self) -> dict[str, int]:
+        return {"odometry": self.reports}
 
     def hold(self, reason: str) -> None:
         if self.held:
@@ -89,24 +95,22 @@ class SimLaser:
         self.scenario = scenario
         self.name = device
         spec = scenario.lasers[device]
-        angles = scenario.beam_angles(device)
-        self._angle_min = float(angles[0])
-        self._increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
+        self._layout = beam_layout(scenario.beam_angles(device))
         self._range_max = float(spec.range_max)
-        self._mount = tuple(float(v) for v in scenario.mount_of(device))
+        x, y, yaw = (float(v) for v in scenario.mount_of(device))
+        self._mount = (x, y, yaw)
+        self.scans = 0
 
     def poll(self) -> list[ScanSample]:
-        out = []
-        for s in self.scenario.poll_scans(self.name):
-            scan = RangeScan(
-                ranges=np.asarray(s.ranges, dtype=np.float64),
-                angle_min=self._angle_min,
-                angle_increment=self._increment,
-                range_max=self._range_max,
-                mount=self._mount,  # type: ignore[arg-type]
-            )
-            out.append(ScanSample(s.stamp, self.name, scan))
+        out = [
+            scan_sample(s.stamp, self.name, s.ranges, self._layout, self._range_max, self._mount)
+            for s in self.scenario.poll_scans(self.name)
+        ]
+        self.scans += len(out)
         return out
+
+    def link_counters(self) -> dict[str, int]:
+        return {"scans": self.scans}
 
     def close(self) -> None:
         pass
@@ -138,7 +142,10 @@ class SimCamera:
         self.render = render
         self.queue: deque[FrameSample] = deque(maxlen=keep)  # a real driver drops too
         self.rendered = 0
-        self.skipped = 0
+        self.skipped = 0  # not rendered: no code in view, or the host was late (below)
+        self.late = 0  # frame times that passed while the host could not keep up
+        self.stalled = 0  # frame times with no frame from the camera (injected stall)
+        self.dropped = 0  # frames pushed out of the full queue before the loop took them
         self.render_s = 0.0
 
     def capture(self) -> None:
@@ -151,19 +158,30 @@ class SimCamera:
         frame = self.scenario.camera_frame()
         self.render_s += time.process_time() - t0
         if frame is None:  # injected camera dropout
+            self.stalled += 1
             return
         self.rendered += 1
+        self.dropped += len(self.queue) == self.queue.maxlen
         self.queue.append(FrameSample(t, frame.rgb, frame.depth_raw, False, truth=frame.info))
 
     def skip(self) -> None:
         """Let the next frame time pass without a frame (the host could not keep up)."""
         self.next_frame_time += self.period
         self.skipped += 1
+        self.late += 1
 
     def poll(self) -> list[FrameSample]:
         out = list(self.queue)
         self.queue.clear()
         return out
+
+    def link_counters(self) -> dict[str, int]:
+        return {
+            "frames": self.rendered,
+            "stalled": self.stalled,
+            "late": self.late,
+            "dropped": self.dropped,
+        }
 
     def close(self) -> None:
         self.queue.clear()

@@ -6,6 +6,11 @@ tick; it returns the driver's new messages, or nothing while the device is down.
 back-off. Opening can take seconds (the SICK's baud scan), so by default it runs on a
 short-lived worker thread and the loop only picks up the finished driver; simulated
 devices open inline (``background=False``) so tests stay deterministic.
+
+Link counters: a device may offer ``link_counters() -> dict[str, int]`` (checksum errors,
+dropped bytes, timeouts, frames dropped …, cumulative for that driver instance). The
+supervisor sums them over every instance it has opened, so a reconnect never resets what
+the status reports, and keeps the total in :attr:`DeviceHealth.link`.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Protocol
 
@@ -27,6 +32,20 @@ class PollableDevice(Protocol):
     def poll(self) -> list[Any]: ...
 
     def close(self) -> None: ...
+
+
+def link_counters(device: object) -> dict[str, int]:
+    """``device.link_counters()`` if the device offers it, else ``{}``."""
+    counters = getattr(device, "link_counters", None)
+    return counters() if callable(counters) else {}
+
+
+def summed(a: dict[str, int], b: dict[str, int]) -> dict[str, int]:
+    """Key-wise sum of two counter dicts (keys of either)."""
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = out.get(k, 0) + int(v)
+    return out
 
 
 class DeviceState(Enum):
@@ -48,6 +67,7 @@ class DeviceHealth:
     reconnects: int = 0
     last_error: str = ""
     last_message_time: float | None = None
+    link: dict[str, int] = field(default_factory=dict)  # driver counters, summed over reopens
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -56,7 +76,20 @@ class DeviceHealth:
             "failures": self.failures,
             "reconnects": self.reconnects,
             "error": self.last_error,
+            "link": dict(self.link),
         }
+
+    def faults(self) -> dict[str, Any]:
+        """The compact per-tick view: supervision and link counters that are not zero, and
+        the last error (what the status record carries for each device). The supervisor's
+        own reconnects are ``reopens`` here; ``reconnects`` is the driver's count."""
+        out: dict[str, Any] = {
+            k: v for k, v in (("failures", self.failures), ("reopens", self.reconnects)) if v
+        }
+        out |= {k: v for k, v in self.link.items() if v}
+        if self.last_error:
+            out["error"] = self.last_error
+        return out
 
 
 class Supervised:
@@ -87,6 +120,11 @@ class Supervised:
         self._handoff: list[PollableDevice | BaseException] = []
         self._lock = threading.Lock()
         self._closed = False
+        self._banked: dict[str, int] = {}  # link counters of the instances already closed
+        # The last closed instance and what it added to _banked: an opener that hands back
+        # the same object (simulated devices) continues its counters, so they must not
+        # count twice. Only one is kept, so closed drivers are not held in memory.
+        self._last_closed: tuple[PollableDevice, dict[str, int]] | None = None
 
     @property
     def up(self) -> bool:
@@ -104,6 +142,7 @@ class Supervised:
         except DeviceError as exc:
             self._fail(now, exc)
             return []
+        self.health.link = summed(self._banked, link_counters(self.driver))
         if messages:
             self.health.messages += len(messages)
             self.health.last_message_time = now
@@ -158,6 +197,9 @@ class Supervised:
             return
         if self.health.failures:
             self.health.reconnects += 1
+        if self._last_closed is not None and self._last_closed[0] is result:
+            self._banked = summed(self._banked, {k: -v for k, v in self._last_closed[1].items()})
+        self._last_closed = None
         self.driver = result
         self._opened_at = now
         self.health.state = DeviceState.UP if self.health.messages else DeviceState.OPENING
@@ -175,9 +217,17 @@ class Supervised:
                 self.driver.close()
             except DeviceError as close_exc:
                 log.debug("%s: close after failure: %s", self.name, close_exc)
+            self._bank(self.driver)
             self.driver = None
         self._next_attempt = now + self._delay
         self._delay = min(self._delay * 2.0, self.backoff_max_s)
+
+    def _bank(self, driver: PollableDevice) -> None:
+        """Keep a closed instance's link counters (a reconnect must not reset them)."""
+        counts = link_counters(driver)
+        self._banked = summed(self._banked, counts)
+        self._last_closed = (driver, counts)
+        self.health.link = dict(self._banked)
 
     def close(self) -> None:
         """Close the driver and stop reopening (idempotent)."""
@@ -197,5 +247,6 @@ class Supervised:
             try:
                 self.driver.close()
             finally:
+                self._bank(self.driver)
                 self.driver = None
         self.health.state = DeviceState.DISABLED

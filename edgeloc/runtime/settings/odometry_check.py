@@ -1,0 +1,41 @@
+"""[odometry_check]: odometry plausibility (a jump no skid-steer base can make in one step).
+
+A report whose motion since the previous one exceeds what the base can do in that time
+(top speed or turn rate × the interval × ``margin``, plus a little slack for the counters'
+quantisation; with the defaults 0.3 m or 23° in one 0.1 s report) is a glitch: a counter
+wrap, a reset controller, a garbled report. The localizer counts it (``odometry_jumps`` in
+the status) and does not hand it to AMCL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from edgeloc.schema import key, section
+
+
+@section("odometry_check", "Odometry plausibility: implausible jumps are counted and ignored")
+@dataclass(frozen=True)
+class OdometryCheck:
+    enabled: bool = key(True, "check every odometry report against the limits below")
+    max_speed: float = key(
+        1.0, "top translational speed of the base (ATRV-JR)", unit="m/s", minimum=0.01
+    )
+    max_turn_rate: float = key(90.0, "top rotational speed of the base", unit="deg/s", minimum=1.0)
+    margin: float = key(2.0, "a step counts as a jump beyond margin × the limits", minimum=1.0)
+    min_interval_s: float = key(
+        0.1,
+        "judge a step over at least this interval (the base's report period: reports read "
+        "in one burst carry receive times closer together than the motion they describe)",
+        unit="s",
+        minimum=0.0,
+    )
+    slack_m: float = key(
+        0.1, "always allowed per report (counter quantisation, skidding)", unit="m", minimum=0.0
+    )
+    slack_deg: float = key(
+        5.0, "always allowed per report (counter quantisation, skidding)", unit="deg", minimum=0.0
+    )
+
+
+SECTIONS = (OdometryCheck,)
