@@ -447,11 +447,17 @@ _FORMAT_WORDS = tuple(_bch_format(d) for d in range(32))
 
 @lru_cache(maxsize=1)
 def _format_distance_table() -> np.ndarray:
-    """Distance of every 15-bit word to the nearest valid format word (built once)."""
-    words = np.arange(1 << 15, dtype=np.uint16)[:, None] ^ np.array(_FORMAT_WORDS, np.uint16)
-    pairs = words.view(np.uint8).reshape(len(words), len(_FORMAT_WORDS), 2)
-    bits = np.unpackbits(pairs, axis=2).sum(axis=2)
-    return bits.min(axis=1).astype(np.uint8)
+    """Distance of every 15-bit word to the nearest valid format word (built once, in
+    64 KiB: the all-pairs bit matrix would take 27 MB, the robot process's peak)."""
+    words = np.arange(1 << 15, dtype=np.uint16)
+    popcount = np.zeros(1 << 15, dtype=np.uint8)
+    for bit in range(15):
+        popcount += ((words >> bit) & 1).astype(np.uint8)
+    best = np.full(1 << 15, 15, dtype=np.uint8)
+    for valid in _FORMAT_WORDS:
+        np.minimum(best, popcount[words ^ np.uint16(valid)], out=best)
+    best.setflags(write=False)
+    return best
 
 
 def _format_distance(word: int) -> int:

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -186,6 +187,237 @@ def process_figures(sim_seconds: float = 20.0) -> dict[str, float]:
     }
 
 
+# ----------------------------------------------------------------- the robot process alone
+
+
+def record_inputs(cfg: Any, directory: Path, sim_seconds: float) -> dict[str, Any]:
+    """Run the simulated loop for ``sim_seconds`` and write what its devices delivered to
+    ``directory``: the map (map_server YAML + PGM), odometry and scans (pickle), camera
+    frames (raw bytes, one after another, never all in memory). The robot-only child
+    replays these without importing the simulator."""
+    import pickle
+    from dataclasses import replace
+
+    from edgeloc.core.map import OccupancyMap
+    from edgeloc.runtime.replay import save_map
+    from edgeloc.runtime.simjob import SimOptions, build
+    from edgeloc.sim.floorplan import rasterize
+
+    directory.mkdir(parents=True, exist_ok=True)
+    run = build(cfg, SimOptions(fusion="gated", camera="always"))
+    grid = rasterize(run.scenario.map_world)
+    save_map(OccupancyMap(grid.cells, grid.resolution, grid.origin), directory / "map.yaml")
+    start = [float(v) for v in run.scenario.true_pose]
+    small: dict[str, list[Any]] = {"base": [], **{d.name: [] for d in run.loop.lasers}}
+    frames_meta: list[tuple[float, bool | None, tuple[int, ...], tuple[int, ...], str]] = []
+    with (directory / "frames.bin").open("wb") as out:
+
+        def recorder(device: Any) -> Callable[[], list[Any]]:
+            original = device.poll
+
+            def poll() -> list[Any]:
+                got = original()
+                if device.name == "camera":
+                    for f in got:
+                        out.write(np.ascontiguousarray(f.rgb).tobytes())
+                        out.write(np.ascontiguousarray(f.depth).tobytes())
+                        meta = (f.t, f.depth_registered, f.rgb.shape, f.depth.shape)
+                        frames_meta.append((*meta, f.depth.dtype.str))
+                    return [replace(f, truth=None) for f in got]
+                small[device.name].extend(got)
+                return got
+
+            return poll
+
+        for dev in (run.loop.base, *run.loop.lasers, run.loop.camera):
+            dev.poll = recorder(dev)
+        while run.scenario.now < sim_seconds:
+            run.loop.tick()
+            run.loop.rate.wait()
+        end = run.scenario.now
+        run.loop.close()
+    inputs = {"start": start, "end": end, "frames": frames_meta, "samples": small}
+    with (directory / "inputs.pickle").open("wb") as f:
+        pickle.dump(inputs, f)
+    return {"frames": len(frames_meta), "sim_seconds": end}
+
+
+def _status_kb(field_name: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field_name + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+class _Recorded:
+    """A device that hands back, as their time comes, the samples a recording holds;
+    frames are read from the recording's file as they are due (as a driver allocates)."""
+
+    def __init__(self, name: str, clock: Any, samples: list[Any], reader: Any = None) -> None:
+        self.name = name
+        self.clock = clock
+        self.samples = samples
+        self.reader = reader
+        self.next = 0
+
+    def poll(self) -> list[Any]:
+        now = self.clock.now()
+        out = []
+        while self.next < len(self.samples) and self.samples[self.next][0] <= now + 1e-9:
+            item = self.samples[self.next]
+            out.append(self.reader(self.next) if self.reader else item[1])
+            self.next += 1
+        return out
+
+    def hold(self, reason: str) -> None:
+        """The base's safety stop (a recording has no wheels to stop)."""
+
+    def release(self) -> None:
+        """Counterpart of :meth:`hold`."""
+
+    def close(self) -> None:
+        """Nothing to release: the recording's file belongs to the caller."""
+
+
+def robot_child(directory: str) -> dict[str, Any]:
+    """What ``edgeloc run`` holds, fed from a recording (see :func:`record_inputs`):
+    config, map, AMCL with the fusion policy, the vision pipeline, every driver module
+    and the device adapters, supervision, the loop. Prints nothing; returns the figures
+    (peak and current RSS at each stage, start-up to the first pose, loop CPU)."""
+    t0 = time.monotonic()
+    stages: dict[str, float] = {"python": _status_kb("VmRSS") / 1024}
+    import pickle
+
+    import numpy as np
+
+    from edgeloc.core.amcl import AmclParams
+    from edgeloc.runtime import config
+    from edgeloc.runtime.clock import SimClock
+
+    stages["numpy"] = _status_kb("VmRSS") / 1024
+    import cv2  # noqa: F401
+    import zxingcpp  # noqa: F401
+
+    stages["cv2_zxing"] = _status_kb("VmRSS") / 1024
+    # the modules `edgeloc run` imports with every device enabled
+    import edgeloc.drivers.atrv_base
+    import edgeloc.drivers.hokuyo_urg
+    import edgeloc.drivers.kinect
+    import edgeloc.drivers.sick_lms200  # noqa: F401
+    from edgeloc.runtime.devices import BaseControl
+    from edgeloc.runtime.factory import make_fusion, make_vision
+    from edgeloc.runtime.localizer import LocalizationStack
+    from edgeloc.runtime.loop import Loop
+    from edgeloc.runtime.messages import FrameSample
+    from edgeloc.runtime.replay import load_map
+    from edgeloc.runtime.supervisor import Supervised
+
+    stages["imports"] = _status_kb("VmRSS") / 1024
+    d = Path(directory)
+    cfg = config.load(None)
+    with (d / "inputs.pickle").open("rb") as f:
+        inputs = pickle.load(f)
+    grid = load_map(d / "map.yaml")
+    rng = np.random.default_rng(cfg.loop.seed)
+    stages["map"] = _status_kb("VmRSS") / 1024
+    fusion = make_fusion(cfg, None, rng)  # the Kalman filter: filterpy, which loads scipy
+    stages["fusion"] = _status_kb("VmRSS") / 1024
+    stack = LocalizationStack(grid, cfg.get(AmclParams), rng, fusion=fusion)
+    stack.set_pose(inputs["start"])
+    stages["amcl"] = _status_kb("VmRSS") / 1024
+    stages["hwm_before_run"] = _status_kb("VmHWM") / 1024
+    vision = make_vision(cfg)
+    stages["vision"] = _status_kb("VmRSS") / 1024
+    clock = SimClock()
+    frames_file = (d / "frames.bin").open("rb")
+    meta = inputs["frames"]
+    sizes = [
+        (int(np.prod(rgb_shape)), int(np.prod(dshape)) * np.dtype(dt).itemsize)
+        for _, _, rgb_shape, dshape, dt in meta
+    ]
+    offsets = np.concatenate([[0], np.cumsum([a + b for a, b in sizes])])
+
+    def read_frame(i: int) -> Any:
+        t, registered, rgb_shape, dshape, dt = meta[i]
+        frames_file.seek(int(offsets[i]))
+        rgb = np.frombuffer(frames_file.read(sizes[i][0]), np.uint8).reshape(rgb_shape)
+        depth = np.frombuffer(frames_file.read(sizes[i][1]), dt).reshape(dshape)
+        return FrameSample(t, rgb, depth, registered)
+
+    def supervised(name: str, device: Any) -> Supervised:
+        return Supervised(name, lambda: device, clock, stale_after_s=cfg.loop.device_stale_s)
+
+    samples = inputs["samples"]
+    base = supervised("base", _Recorded("base", clock, [(s.t, s) for s in samples["base"]]))
+    lasers = [
+        supervised(n, _Recorded(n, clock, [(s.t, s) for s in v]))
+        for n, v in samples.items()
+        if n != "base"
+    ]
+    camera = supervised(
+        "camera", _Recorded("camera", clock, [(m[0], None) for m in meta], read_frame)
+    )
+
+    loop = Loop(
+        clock,
+        stack,
+        cfg.loop,
+        base=base,
+        base_control=BaseControl(base),
+        lasers=lasers,
+        camera=camera,
+        vision=vision,
+    )
+    loop.tick()
+    first_pose_s = time.monotonic() - t0
+    stages["first_tick"] = _status_kb("VmRSS") / 1024
+    cpu0 = time.process_time()
+    while clock.now() < inputs["end"]:
+        loop.tick()
+        loop.rate.wait()
+    cpu = time.process_time() - cpu0
+    summary = loop.summary()
+    loop.close()
+    frames_file.close()
+    stages["after_run"] = _status_kb("VmRSS") / 1024
+    return {
+        "robot_rss_mb": _status_kb("VmRSS") / 1024,
+        "robot_hwm_mb": _status_kb("VmHWM") / 1024,
+        "robot_rss_stages_mb": stages,
+        "robot_first_pose_s": first_pose_s,
+        "robot_loop_cpu_share": cpu / max(clock.now(), 1e-9),
+        "robot_camera_frames": summary["camera_frames"],
+        # the config loader's [sim] sections import these (parameter classes, no world)
+        "robot_sim_modules": sorted(m for m in sys.modules if m.startswith("edgeloc.sim")),
+        "robot_modules": len(sys.modules),
+    }
+
+
+def robot_figures(cfg: Any, sim_seconds: float = 10.0) -> dict[str, Any]:
+    """Peak and current RSS of the robot process without the simulator: the inputs are
+    recorded here first, then a fresh child (:func:`robot_child`) runs the real runtime
+    on them. ``robot_sim_modules`` lists the simulator modules the child still holds: the
+    configuration loader imports the ``[sim]`` parameter classes (no world is built)."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="edgeloc-bench-"))
+    try:
+        rec = record_inputs(cfg, tmp, sim_seconds)
+        out = subprocess.run(
+            [sys.executable, "-m", "edgeloc.runtime.bench", "robot-child", str(tmp)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    figures["robot_recorded_frames"] = rec["frames"]
+    return figures
+
+
 def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
     cpu = pin_to_one_core()
     clock = time.process_time
@@ -295,3 +527,8 @@ def within_budget(r: dict[str, Any]) -> dict[str, bool]:
 
 def _json_safe(r: dict[str, Any]) -> dict[str, Any]:
     return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in r.items()}
+
+
+if __name__ == "__main__":  # the robot-only child of robot_figures
+    if len(sys.argv) == 3 and sys.argv[1] == "robot-child":
+        sys.stdout.write(json.dumps(robot_child(sys.argv[2])) + "\n")
