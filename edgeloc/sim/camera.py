@@ -16,7 +16,7 @@ configured :class:`~edgeloc.core.depth.DisparityModel`. The image-formation effe
 
 Frames: ``T_map_camera`` maps ``camera_rgb_optical`` points (z forward = up here, x right,
 y down) into the map. Corners in :class:`CodeInView` are the exact projections of the
-symbol's outer corners (the 21x21 module square, quiet zone excluded) in the code's own
+symbol's outer corners (the n x n module square, quiet zone excluded) in the code's own
 order TL, TR, BR, BL, i.e. landmark-frame ``(-s/2, -s/2)``, ``(s/2, -s/2)``,
 ``(s/2, s/2)``, ``(-s/2, s/2)`` for side ``s``.
 """
@@ -96,16 +96,22 @@ class CeilingLight:
 
 @dataclass(frozen=True)
 class CeilingCode:
-    """A printed QR landmark: pose of its landmark frame, symbol side, payload.
+    """A printed QR landmark: pose of its landmark frame, symbol side, payload, modules.
 
-    ``size_m`` is the side of the 21x21 module square; the sheet adds a white margin of
-    ``quiet_zone_modules`` on every side.
+    ``size_m`` is the side of the module square (the printed symbol, quiet zone excluded),
+    whatever the QR version: a 25x25 (version-2, signed) code printed at 21 cm has 8.4 mm
+    modules, a 21x21 one 10 mm, as ``edgeloc landmark sheet`` prints them. ``modules`` is
+    the printed ``n x n`` grid (True = dark); by default the level-H QR code of ``payload``
+    (21x21 for the paper's payload, 25x25 for a signed one), or any grid, e.g. a mirror
+    image or a code whose text is no landmark payload at all (rogue codes). The sheet adds
+    a white margin of ``quiet_zone_modules`` on every side.
     """
 
     T_map_landmark: np.ndarray
     size_m: float
     payload: str
     quiet_zone_modules: float = 4.0
+    modules: NDArray[np.bool_] | None = None  #: None: the QR code of ``payload``
 
     def __post_init__(self) -> None:
         t = np.array(self.T_map_landmark, dtype=np.float64)
@@ -115,15 +121,40 @@ class CeilingCode:
             raise ValueError(f"code size must be positive, got {self.size_m}")
         t.setflags(write=False)
         object.__setattr__(self, "T_map_landmark", t)
+        if self.modules is not None:
+            object.__setattr__(self, "modules", _module_grid(self.modules))
+
+    @property
+    def grid(self) -> NDArray[np.bool_]:
+        """The printed module grid: ``modules``, or the payload's QR code (made on first
+        use; raises :class:`~edgeloc.errors.LandmarkError` if the payload is no landmark
+        payload and no grid was given)."""
+        if self.modules is None:
+            object.__setattr__(self, "modules", _module_grid(qr_modules(self.payload)))
+        assert self.modules is not None
+        return self.modules
+
+    @property
+    def module_count(self) -> int:
+        """Modules along a side: 21 (version 1), 25 (version 2), …"""
+        return int(self.grid.shape[0])
 
     @property
     def module_m(self) -> float:
-        return self.size_m / QR_MODULES
+        return self.size_m / self.module_count
 
     def symbol_corners(self) -> np.ndarray:
         """TL, TR, BR, BL corners of the module square in the landmark frame, ``(4, 3)``."""
         h = self.size_m / 2.0
         return np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+
+
+def _module_grid(modules: ArrayLike) -> NDArray[np.bool_]:
+    grid = np.array(modules, dtype=bool)
+    if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] < QR_MODULES:
+        raise ValueError(f"modules must be an n x n grid with n >= 21, got {grid.shape}")
+    grid.setflags(write=False)
+    return grid
 
 
 @dataclass(frozen=True)
@@ -392,11 +423,11 @@ class _CodeSheet:
 
 
 def _code_sheet(code: CeilingCode) -> _CodeSheet:
-    modules = qr_modules(code.payload)
+    k = code.module_count
     q = math.ceil(code.quiet_zone_modules)
-    n = QR_MODULES + 2 * q
+    n = k + 2 * q
     grid = np.zeros((n, n), bool)
-    grid[q : q + QR_MODULES, q : q + QR_MODULES] = modules
+    grid[q : q + k, q : q + k] = code.grid
     p = CODE_PX_PER_MODULE
     dark = np.kron(grid, np.ones((p, p), bool))
     refl = np.where(dark, INK_REFLECTANCE, PAPER_REFLECTANCE).astype(np.float32)
@@ -405,7 +436,7 @@ def _code_sheet(code: CeilingCode) -> _CodeSheet:
     image[b:-b, b:-b, 0] = refl
     image[b:-b, b:-b, 1] = 1.0
     m = code.module_m
-    half = (QR_MODULES / 2.0 + q) * m  # sheet half-side in metres
+    half = (k / 2.0 + q) * m  # sheet half-side in metres
     # sheet pixel j has its centre at x = ((j + 0.5 - b) / p) * m - half
     scale = p / m
     offset = half * scale + b - 0.5

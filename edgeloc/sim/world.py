@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from edgeloc.core.geometry import se3_from_xyz_rpy
-from edgeloc.core.landmark import decode_payload, encode_payload
+from edgeloc.core.landmark import decode_payload, encode_payload, encode_signed_payload
 from edgeloc.errors import ConfigError, LandmarkError
 from edgeloc.tomlfile import read_toml_file
 
@@ -102,8 +102,9 @@ class Landmark:
     """A printed code on the ceiling.
 
     ``intended`` is the pose the installer meant (``x, y, yaw``); the payload is encoded
-    from it (rounded to the 0.1 m / 9° grid). ``error`` is the hand-placement error, so the
-    code really hangs at ``intended + error`` and height ``z`` (the ceiling it is stuck to).
+    from it (rounded to the paper's 0.1 m / 9° grid, or for a signed code, made with
+    ``site_key``, to 1 cm / 0.1°). ``error`` is the hand-placement error, so the code really
+    hangs at ``intended + error`` and height ``z`` (the ceiling it is stuck to).
     """
 
     name: str
@@ -112,6 +113,11 @@ class Landmark:
     z: float
     size: float
     payload: str
+    site_key: bytes | None = field(default=None, repr=False)  #: set: a signed (v2) code
+
+    @property
+    def signed(self) -> bool:
+        return self.site_key is not None
 
     @property
     def true_pose(self) -> tuple[float, float, float]:
@@ -126,7 +132,7 @@ class Landmark:
 
     def claimed_matrix(self) -> np.ndarray:
         """``T_map_landmark`` as the payload claims it (what the localizer will believe)."""
-        return decode_payload(self.payload).matrix()
+        return decode_payload(self.payload, self.site_key).matrix()
 
     def corners(self) -> np.ndarray:
         """The code's four outer corners in the map, (4, 3): landmark-frame order
@@ -186,6 +192,8 @@ class World:
     planned_boxes: tuple[Box, ...] = ()
     source: str = "<world>"
     clearance: float = 0.4
+    #: the site key every landmark is signed with (``[world] signed_landmarks``), else None
+    site_key: bytes | None = field(default=None, repr=False)
 
     # ----------------------------------------------------------------- changes
 
@@ -367,18 +375,30 @@ def points_in_polygon(poly: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.nd
 # --------------------------------------------------------------------------- loading
 
 
-def load_world(name_or_path: str | Path, *, changes: Sequence[str] = ()) -> World:
-    """A world by built-in name (``"default"``) or TOML path, with ``changes`` applied."""
+def load_world(
+    name_or_path: str | Path, *, changes: Sequence[str] = (), site_key: bytes | None = None
+) -> World:
+    """A world by built-in name (``"default"``) or TOML path, with ``changes`` applied.
+
+    ``site_key`` (e.g. the configuration's ``[landmarks] site_key_file``) signs every
+    landmark (version-2 codes) and takes precedence over the world's own ``site_key``.
+    """
     from edgeloc.sim import worlds
 
     path = worlds.path_of(name_or_path)
     data = read_toml_file(path, "world")
-    world = parse_world(data, source=str(path))
+    world = parse_world(data, source=str(path), site_key=site_key)
     return world.with_changes(changes) if changes else world
 
 
-def parse_world(data: Mapping[str, Any], *, source: str = "<world>") -> World:
-    """Validate a parsed TOML document into a :class:`World` (raises ConfigError)."""
+def parse_world(
+    data: Mapping[str, Any], *, source: str = "<world>", site_key: bytes | None = None
+) -> World:
+    """Validate a parsed TOML document into a :class:`World` (raises ConfigError).
+
+    ``site_key`` signs every landmark (as ``[world] signed_landmarks = true`` with the
+    world's own ``site_key`` does; the argument wins).
+    """
     top = _Table(data, "", source)
     meta = top.table("world")
     name = meta.text("name")
@@ -387,6 +407,7 @@ def parse_world(data: Mapping[str, Any], *, source: str = "<world>") -> World:
     if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
         meta.fail("bounds", "must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
     resolution = meta.number("resolution", 0.05, minimum=0.005, maximum=1.0)
+    key = _site_key(meta, site_key)
     meta.done()
 
     walls = []
@@ -418,7 +439,7 @@ def parse_world(data: Mapping[str, Any], *, source: str = "<world>") -> World:
 
     partial = World(
         name, description, bounds, resolution, tuple(walls), tuple(boxes), tuple(ceilings),
-        (), (), (0.0, 0.0, 0.0), (), source=source,
+        (), (), (0.0, 0.0, 0.0), (), source=source, site_key=key,
     )  # fmt: skip
 
     lights = []
@@ -515,6 +536,26 @@ def parse_world(data: Mapping[str, Any], *, source: str = "<world>") -> World:
     return world
 
 
+def _site_key(meta: _Table, given: bytes | None) -> bytes | None:
+    """The key that signs every landmark, or None for the paper's unsigned codes."""
+    signed = meta.flag("signed_landmarks", given is not None)
+    own = meta.text("site_key", "")
+    if not signed:
+        if own:
+            meta.fail("site_key", "only used with signed_landmarks = true")
+        return None
+    if given is not None:
+        if not given:
+            meta.fail("signed_landmarks", "the site key given to load the world is empty")
+        return given
+    if not own:
+        meta.fail(
+            "signed_landmarks",
+            "needs a site key: [world] site_key, or the configuration's [landmarks] site_key_file",
+        )
+    return own.encode()
+
+
 def _box(t: _Table) -> Box:
     box = Box(
         t.text("name"),
@@ -542,13 +583,23 @@ def _landmark(world: World, t: _Table) -> Landmark:
     size = t.number("size", 0.21, minimum=0.02, maximum=2.0)
     true_xy = (x + dx, y + dy)
     z = t.number("z", _ceiling_at(world, t, "pose", true_xy), minimum=0.5)
+    key = world.site_key
     try:
-        payload = encode_payload(x, y, z, 0.0, 0.0, math.radians(yaw_deg))
+        if key is None:
+            payload = encode_payload(x, y, z, 0.0, 0.0, math.radians(yaw_deg))
+        else:
+            payload = encode_signed_payload(x, y, z, 0.0, 0.0, math.radians(yaw_deg), key)
     except LandmarkError as exc:
         t.fail("pose", str(exc))
     t.done()
     return Landmark(
-        name, (x, y, math.radians(yaw_deg)), (dx, dy, math.radians(dyaw_deg)), z, size, payload
+        name,
+        (x, y, math.radians(yaw_deg)),
+        (dx, dy, math.radians(dyaw_deg)),
+        z,
+        size,
+        payload,
+        site_key=key,
     )
 
 
@@ -607,6 +658,12 @@ class _Table:
         v = self._value(key, default)
         if not isinstance(v, str) or (v == "" and default is _MISSING):
             self.fail(key, f"expected a non-empty string, got {v!r}")
+        return v
+
+    def flag(self, key: str, default: bool) -> bool:
+        v = self._value(key, default)
+        if not isinstance(v, bool):
+            self.fail(key, f"expected true or false, got {v!r}")
         return v
 
     def choice(self, key: str, choices: Sequence[str], default: str) -> str:
