@@ -117,3 +117,15 @@ def test_any_module_grid_can_be_printed() -> None:
         rogue.grid  # noqa: B018  # ... without a grid
     with pytest.raises(ValueError, match="n x n grid"):
         CeilingCode(pose, 0.21, payload, modules=np.zeros((21, 25), bool))
+
+
+def test_fix_survey_counts_fixes_and_errors() -> None:
+    from dataclasses import replace
+
+    from edgeloc.sim.camera import demo_scene, fix_survey
+
+    scene = demo_scene(2.45, light=False, site_key=KEY)
+    big = replace(scene, codes=[replace(scene.codes[0], size_m=0.25)])  # 10 mm modules
+    survey = fix_survey(big, site_key=KEY, code_size_m=0.25, frames=6)
+    assert (survey["in_view"], survey["fixes"]) == (6, 6)
+    assert survey["median_mm"] < 2.0 and survey["max_mm"] < 5.0

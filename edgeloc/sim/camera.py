@@ -885,13 +885,17 @@ class CameraRenderer:
 # --------------------------------------------------------------------------- benchmark
 
 
-def demo_scene(height_m: float = 2.45, *, light: bool = True) -> CeilingScene:
-    """A 6 x 6 m tile ceiling with one 21 cm code at the origin and a troffer 0.9 m away."""
+def demo_scene(
+    height_m: float = 2.45, *, light: bool = True, site_key: bytes | None = None
+) -> CeilingScene:
+    """A 6 x 6 m tile ceiling with one 21 cm code at the origin and a troffer 0.9 m away;
+    with ``site_key`` the code is a signed 25x25 one."""
     from edgeloc.core.geometry import se3_from_xyz_rpy
-    from edgeloc.core.landmark import encode_payload
+    from edgeloc.core.landmark import encode_payload, encode_signed_payload
 
     plane = CeilingPlane(np.array([[-3, -3], [3, -3], [3, 3], [-3, 3]], float), height_m)
-    payload = encode_payload(0.0, 0.0, height_m, 0.0, 0.0, 0.0)
+    pose = (0.0, 0.0, height_m, 0.0, 0.0, 0.0)
+    payload = encode_payload(*pose) if site_key is None else encode_signed_payload(*pose, site_key)
     code = CeilingCode(se3_from_xyz_rpy((0, 0, height_m), (0, 0, 0)), 0.21, payload)
     lights = (CeilingLight(0.9, 0.0, height_m - 0.01, (0.6, 1.2), 40.0),) if light else ()
     return CeilingScene(planes=(plane,), lights=lights, codes=(code,), texture_seed=1)
@@ -992,6 +996,55 @@ def decode_survey(
             counts["wrong"] += sum(t not in [c.payload for c in frame.info.codes] for t in texts)
         out.append(counts)
     return out
+
+
+def fix_survey(
+    scene: CeilingScene,
+    *,
+    site_key: bytes | None = None,
+    code_size_m: float = 0.21,
+    frames: int = 150,
+    seed: int = 21,
+    spread_m: float = 0.45,
+) -> dict[str, float]:
+    """The vision pipeline (no tracker; ``require_signed`` when a ``site_key`` is given) on
+    random frames of a robot around the origin of ``scene`` (poses, speeds as in
+    :func:`decode_survey`): frames with a code fully in view, frames with a robot fix, and
+    the median / largest fix position error in mm."""
+    from edgeloc.core.depth import CameraModel as DepthCameraModel
+    from edgeloc.core.vision import VisionParams, VisionPipeline
+
+    renderer = CameraRenderer(scene, seed=seed)
+    t_base_camera = upward_camera(0.0, 0.0, 0.0)
+    pipeline = VisionPipeline(
+        VisionParams(tracker=False, code_size_m=code_size_m),
+        DepthCameraModel(),
+        t_base_camera,
+        site_key=site_key,
+        require_signed=site_key is not None,
+    )
+    rng = np.random.default_rng(seed)
+    in_view, errors = 0, []
+    for _ in range(frames):
+        x, y = rng.uniform(-spread_m, spread_m, 2)
+        yaw = rng.uniform(-math.pi, math.pi)
+        frame = renderer.render(
+            upward_camera(x, y, yaw),
+            linear_velocity=rng.uniform(0, 0.5),
+            angular_velocity=rng.uniform(-0.5, 0.5),
+        )
+        if not any(c.fully_in_view for c in frame.info.codes):
+            continue
+        in_view += 1
+        fix = pipeline.process(frame.rgb, frame.depth_raw).fix
+        if fix is not None:
+            errors.append(math.hypot(fix.pose[0] - x, fix.pose[1] - y))
+    return {
+        "in_view": in_view,
+        "fixes": len(errors),
+        "median_mm": 1000 * float(np.median(errors)) if errors else math.nan,
+        "max_mm": 1000 * max(errors, default=math.nan),
+    }
 
 
 def bench_render(n: int = 50, *, seed: int = 0) -> float:
