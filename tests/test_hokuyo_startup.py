@@ -127,6 +127,26 @@ def test_driver_on_rs232_at_the_power_up_rate() -> None:
     assert second.timestamp - first.timestamp == 1100
 
 
+def test_rs232_power_cycle_mid_stream_is_found_again_and_switched_back() -> None:
+    sim = SimClock(0.0)
+    url = _url()
+    emulator = make_emulator({"usb": "0"})
+    urlhandler.install_device(url, emulator)  # kept across the driver's reopen
+    with _open(url, sim, usb=False, baudrate=115200, reconnect_initial=0.05) as urg:
+        urg.read(1.0)
+        emulator.power_cycle(sim.now())  # back at 19200 Bd, in SCIP 1.1, clock at 0
+        assert emulator.baudrate == 19200
+        scans = []
+        for _ in range(40):  # poll in simulated time until it streams again
+            scans += urg.poll()
+            if scans:
+                break
+            sim.advance(0.1)
+        assert scans and urg.counters.reconnects == 1 and urg.counters.timeouts >= 1
+        assert emulator.baudrate == 115200 and emulator.scip == "2.0"
+        assert scans[0].timestamp < 5000  # the fresh clock after power-up
+
+
 def test_rs232_unit_at_no_known_rate_fails_listing_the_rates() -> None:
     sim = SimClock(0.0)
     url = _url("usb=0&baud=9600")
