@@ -22,6 +22,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--search-every", type=int, default=None, help="Tracker.search_every")
+    ap.add_argument(
+        "--fallback-on-search",
+        action="store_true",
+        help="what-if for core/vision.py: the full-frame light fallback only on the frames "
+        "the tracker scanned, on the tracker's grey image",
+    )
     a = ap.parse_args()
     from edgeloc.runtime import config
     from edgeloc.runtime.bench import pin_to_one_core
@@ -31,6 +38,10 @@ def main() -> None:
     cfg = config.defaults()
     run = build(cfg, SimOptions(fusion="gated", camera="always"))
     pipe = run.loop.vision
+    if a.search_every is not None:
+        pipe._tracker.search_every = a.search_every
+    if a.fallback_on_search:
+        pipe.detect = lambda rgb: _detect_fallback_on_search(pipe, rgb)
     classes: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     fixes = 0
     original = pipe.process
@@ -72,6 +83,22 @@ def main() -> None:
         print(f"  {name:<36} {n:5d} frames ({100 * n / n_all:4.1f} %) {1000 * cpu / n:6.3f} ms")
     if prof:
         pstats.Stats(prof).sort_stats("cumulative").print_stats(40)
+
+
+def _detect_fallback_on_search(pipe, rgb):
+    """The proposed ``VisionPipeline.detect`` (default mode, tracker on)."""
+    from edgeloc.core import qr
+
+    p, tracker = pipe.params, pipe._tracker
+    dets = tracker.update(rgb, "rgb")
+    if not dets and p.light_fallback and tracker.searched and pipe.light_in_view(rgb):
+        grey = tracker.grey
+        dets = [
+            qr.make_detection(grey, t, c, n, refine=p.refine_corners)
+            for t, c, n in pipe._decode(pipe._threshold(grey))
+        ]
+        tracker.add(dets)
+    return dets
 
 
 if __name__ == "__main__":

@@ -639,13 +639,16 @@ class Tracker:
     in at least 18, see :data:`MAX_GRID_ERRORS`). Otherwise, or when following fails, the crop
     is decoded. The full frame is decoded as well when a track was lost, when there are
     no tracks, or every ``full_frame_every`` frames so codes entering the view are picked
-    up; a code decoded there overrides a followed one at the same place. A track is
+    up; with nothing tracked, the full frame is scanned every ``search_every`` frames (1:
+    every frame). A code decoded there overrides a followed one at the same place. A track is
     dropped after ``max_misses`` frames without its code. ``roi_fallback`` (e.g. the
     paper's threshold) is applied to a track's crop and decoded again when the plain
     crop fails: cheap, since the crop is small, and it rescues codes under glare.
 
     Counters: ``full_frames`` (full-frame decodes), ``roi_decodes`` (tracked crops looked
     at, decoded or followed), ``roi_followed`` (of those, followed without decoding).
+    After each update ``searched`` tells whether the full frame was scanned and ``grey``
+    holds that frame's grey image (None otherwise), for a caller's own full-frame pass.
     """
 
     def __init__(
@@ -660,6 +663,7 @@ class Tracker:
         roi_fallback: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
         verify_every: int = 10,
         max_grid_errors: int = MAX_GRID_ERRORS,
+        search_every: int = 1,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback
@@ -669,6 +673,9 @@ class Tracker:
         self.refine = refine
         self.verify_every = max(1, verify_every)
         self.max_grid_errors = max_grid_errors
+        self.search_every = max(1, search_every)
+        self.searched = False  # whether the last update scanned the full frame
+        self.grey: NDArray[np.uint8] | None = None  # the last update's full grey frame
         self._decode = decoder(backend)
         self._tracks: list[_Track] = []
         self._frames_since_full = 0
@@ -719,8 +726,11 @@ class Tracker:
                     d, grid = self._decoded(crop, text, c, n, known.get(text) or None)
                     found.append(_Found(_shifted(d, offset), grid, True))
         self._frames_since_full += 1
-        if lost or not self._tracks or self._frames_since_full >= self.full_frame_every:
-            grey = _as_grey(image, order)
+        every = self.full_frame_every if self._tracks else self.search_every
+        self.searched = lost or self._frames_since_full >= every
+        self.grey = None
+        if self.searched:
+            grey = self.grey = _as_grey(image, order)
             self._frames_since_full = 0
             self.full_frames += 1
             for text, c, n in _decode_any_size(grey, self._decode):

@@ -8,7 +8,10 @@ window size. At the image border the window is clipped and the mean taken over t
 that exist.
 
 The comparison is done in integers: ``g/255 > s/(n*255) + 0.008`` is
-``25*g*n > 25*s + 51*n`` because 0.008 * 255 = 51/25, so the result is bit-exact.
+``25*g*n > 25*s + 51*n`` because 0.008 * 255 = 51/25, so the result is bit-exact. Away
+from the border ``n`` is constant, so the rule becomes ``s < T[g]`` with a 256-entry
+table ``T[g] = ceil(n*(25*g - 51)/25)``: one look-up and one comparison per pixel (1.1 ->
+~0.7 ms per 640x480 frame).
 
 What we measured on simulator frames at 1.7-2.0 m (``python tests/fakes/synthetic_codes.py
 rates``, 60 frames per condition, zxing-cpp):
@@ -90,9 +93,10 @@ def window_sums(grey: NDArray[np.uint8], window: int) -> NDArray[np.int32]:
     padded = cv2.copyMakeBorder(grey, window, window, window, window, cv2.BORDER_CONSTANT, 0)
     sat = summed_area_table(padded)
     k = 2 * window + 1
-    sums = np.subtract(sat[k:, k:], sat[:-k, k:])
-    sums -= sat[k:, :-k]
-    sums += sat[:-k, :-k]
+    # OpenCV's arithmetic on the four shifted views (no int32 overflow: sums < 2^31)
+    sums = cv2.subtract(sat[k:, k:], sat[:-k, k:])
+    cv2.subtract(sums, sat[k:, :-k], dst=sums)
+    cv2.add(sums, sat[:-k, :-k], dst=sums)
     return sums
 
 
@@ -111,17 +115,49 @@ def adaptive_threshold(
         raise ValueError(f"expected a 2-D uint8 grey image, got {grey.dtype} {grey.shape}")
     if window < 1:
         raise ValueError(f"window must be >= 1 px, got {window}")
+    import cv2
+
     h, w = grey.shape
     sums = window_sums(grey, window)
-    counts = _pixel_counts(h, w, window)
     p, q = _offset_ratio(offset)
-    # q*g*n > q*s + p*n  <=>  n*(q*g - p) > q*s, evaluated in place on int32.
-    lhs = grey.astype(np.int32)
-    lhs *= q
-    lhs -= p
-    lhs *= counts
-    sums *= q
-    return np.greater(lhs, sums).view(np.uint8) * WHITE
+    # Away from the border every window holds n = (2w+1)² pixels, and the rule is
+    # s < ceil(n (q g - p) / q): one table look-up per pixel and one comparison.
+    n = (2 * window + 1) ** 2
+    out = cv2.compare(cv2.LUT(grey, _bounds(n, p, q)), sums, cv2.CMP_GT)
+    # The border has clipped windows: the same table per pixel count (few distinct ones).
+    index, count_of, table = _border_tables(h, w, window, p, q)
+    g = grey.ravel()[index]
+    white = sums.ravel()[index] < table[count_of, g]
+    out.ravel()[index] = white.view(np.uint8) * WHITE
+    return out
+
+
+@lru_cache(maxsize=8)
+def _bounds(n: int, p: int, q: int) -> NDArray[np.int32]:
+    """(1, 256) int32: for each grey level g the least window sum that is not darker than
+    g by the offset, ceil(n (q g - p) / q) (white iff the sum is below it)."""
+    a = n * (q * np.arange(256, dtype=np.int64) - p)
+    out = (-((-a) // q)).astype(np.int32).reshape(1, 256)
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=8)
+def _border_tables(
+    h: int, w: int, window: int, p: int, q: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.int64]]:
+    """Flat indices of the pixels whose window is clipped, the index of each one's pixel
+    count, and the bound table per distinct count (rows) and grey level (columns)."""
+    counts = _pixel_counts(h, w, window)
+    border = np.ones((h, w), dtype=bool)
+    border[window : h - window, window : w - window] = False
+    index = np.flatnonzero(border)
+    distinct, count_of = np.unique(counts.ravel()[index], return_inverse=True)
+    a = distinct[:, None].astype(np.int64) * (q * np.arange(256, dtype=np.int64) - p)
+    table = -((-a) // q)
+    for arr in (index, count_of, table):
+        arr.setflags(write=False)
+    return index, count_of, table
 
 
 def threshold_rgb(
