@@ -664,10 +664,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip", type=int, default=0)
     parser.add_argument("--first-step", type=int, default=44)
     parser.add_argument("--last-step", type=int, default=725)
+    parser.add_argument("--baud", type=int, default=19200, help="line rate (any on USB)")
+    parser.add_argument(
+        "--rs232", action="store_true", help="the RS-232 port: find the unit, switch to --baud"
+    )
     args = parser.parse_args(argv)
     out = sys.stdout
     params = UrgParams(
         port=args.port,
+        usb=not args.rs232,
+        baudrate=args.baud,
         cluster=args.cluster,
         skip=args.skip,
         first_step=args.first_step,
@@ -679,10 +685,13 @@ def main(argv: list[str] | None = None) -> int:
         with HokuyoUrg(params) as urg:
             info = urg.info
             assert info is not None
+            link = f"RS-232 at {args.baud} Bd" if args.rs232 else "USB"
+            retries = urg.counters.startup_retries
             out.write(
                 f"{info.model} serial {info.serial} firmware {info.version.get('FIRM', '?')}"
                 f"{' (booted in SCIP 1.1, switched to 2.0)' if info.scip1_boot else ''}; "
-                f"clock offset {urg.clock_offset:.3f} s\n"
+                f"clock offset {urg.clock_offset:.3f} s; {link}"
+                f"{f', {retries} start-up retries' if retries else ''}\n"
             )
             started = time.monotonic()
             while not args.scans or count < args.scans:
