@@ -3,9 +3,12 @@
 Every case drives the whole loop (:func:`edgeloc.runtime.simjob.build`) tick by tick with
 the fault injected (:mod:`edgeloc.runtime.faults`) and measures, per tick:
 
-- the wall time of ``loop.tick()`` and its length on the loop's clock (the loop must
-  never block longer than one period; the first ``warmup_s`` of simulated time, with its
-  one-off imports, is not counted), and how far each tick started behind its slot,
+- the wall time of ``loop.tick()`` less the time the host kept the loop's thread waiting
+  for a CPU (the run-queue wait of ``/proc/thread-self/schedstat``: other processes on a
+  busy machine are no fault of the loop, blocking I/O is), and its length on the loop's
+  clock (the loop must never block longer than one period; the first ``warmup_s`` of
+  simulated time, with its one-off imports, is not counted), and how far each tick started
+  behind its slot,
 - the position error against the true pose,
 - whether the status said anything but ``ok`` (time degraded) and whether localization
   was stale, and if so whether the base was held,
@@ -87,6 +90,7 @@ class Observation:
     counters: dict[str, Any] = field(default_factory=dict)  # the last record's
     lost_ticks: int = 0
     max_lag_s: float = 0.0  # how late a tick started after its slot (loop clock)
+    max_wall_tick_s: float = 0.0  # including the time the host kept the loop off the CPU
     overran_ticks: int = 0  # ticks longer than a period on the loop's clock
 
     def link_counters(self, device: str) -> dict[str, int]:
@@ -120,6 +124,7 @@ class CaseResult:
     overruns_reported: int = 0  # overruns the status record counted
     max_lag_ms: float = 0.0  # latest start of a tick after its slot (loop clock)
     lag_bounded: bool = True  # every tick started within one period of its slot
+    max_wall_tick_ms: float = 0.0  # the longest tick with the host's CPU contention in it
 
     @property
     def paced(self) -> bool:
@@ -176,9 +181,12 @@ def run_case(
         while run.scenario.now < duration_s and not run.scenario.route_done:
             c0 = clock.now()
             lag = c0 - (rate.start + rate.slot * rate.period)
-            t0 = perf()
+            t0, q0 = perf(), runqueue_wait_s()
             record = run.loop.tick()
-            _observe(obs, run, record, perf() - t0, clock.now() - c0, lag)
+            wall = perf() - t0
+            if run.scenario.now >= warmup_s:
+                obs.max_wall_tick_s = max(obs.max_wall_tick_s, wall)
+            _observe(obs, run, record, wall - (runqueue_wait_s() - q0), clock.now() - c0, lag)
             run.loop.rate.wait()
     except Exception as exc:  # the campaign's question is exactly whether this happens
         survived, error = False, f"{type(exc).__name__}: {exc}"
@@ -188,6 +196,15 @@ def run_case(
     end = max((f.end for f in injection.plan.faults), default=-math.inf)
     context = _Context(spec, opts, run.scenario.now, summary, injection, end, bound_m, wall0)
     return _result(context, obs, survived, error)
+
+
+def runqueue_wait_s() -> float:
+    """Seconds this thread has spent runnable but waiting for a CPU (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/thread-self/schedstat") as fh:
+            return int(fh.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _charge_the_clock(delay: faultspec.StageDelay, clock: Any) -> None:
@@ -295,6 +312,7 @@ def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseRe
         overruns_reported=int(summary.get("overruns", 0)),
         max_lag_ms=round(obs.max_lag_s * 1e3, 1),
         lag_bounded=obs.max_lag_s < obs.period_s,
+        max_wall_tick_ms=round(obs.max_wall_tick_s * 1e3, 1),
     )
 
 
@@ -329,7 +347,13 @@ def _evidence_of(f: faultspec.Fault, obs: Observation, summary: dict[str, Any]) 
     if f.name in ("garble", "drop"):
         keys = ("checksum_errors", "dropped_bytes", "timeouts", "bad_scans", "frame_errors")
         hits = {k: link[k] for k in keys if link.get(k)}
-        return f"{device} " + " ".join(f"{k}={v}" for k, v in hits.items()) if hits else ""
+        if hits:
+            return f"{device} " + " ".join(f"{k}={v}" for k, v in hits.items())
+        # a garbled line may keep the driver from ever opening: then the state, failures
+        # and error text are what shows (the failed instance's counters died with it)
+        if state and link.get("failures"):
+            return f"{state}, failures={link['failures']}"
+        return ""
     if f.name == "unplug" or (f.name == "silent" and f.value == "always"):
         parts = [state] if state else []
         if link.get("disconnects") or link.get("timeouts") or link.get("failures"):
@@ -357,6 +381,9 @@ def _evidence_of(f: faultspec.Fault, obs: Observation, summary: dict[str, Any]) 
         resets = summary.get("decisions", {}).get("reset", 0)
         if resets:
             parts.append(f"resets={resets}")
+        poor = _counter(obs, summary, "poor_fits")
+        if poor:
+            parts.append(f"poor_fits={poor}")
         return "status " + ", ".join(parts) if parts else ""
     if f.name == "nan_depth":
         names = ("depth_holes", "depth_fallbacks", "pnp_fallbacks")

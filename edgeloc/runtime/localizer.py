@@ -28,6 +28,12 @@ from edgeloc.runtime.settings.odometry_check import OdometryCheck
 
 log = logging.getLogger(__name__)
 
+#: the laser fit (AMCL's mean beam likelihood) of an update below this share of its running
+#: average is a poor fit: the scans disagree with where AMCL thinks the robot is (after a
+#: kidnapping, or a map that no longer matches). Counted, never acted on here.
+POOR_FIT_SHARE = 0.2
+FIT_AVERAGE_ALPHA = 0.05  # running average over ~20 good updates
+
 
 class FusionPolicy(Protocol):
     """Decides what a landmark fix does to the particle filter; returns the decision name."""
@@ -111,6 +117,8 @@ class LocalizationStack:
         self.odom_t: float | None = None
         self.last_scans: list[Any] = []
         self.updates = 0
+        self.poor_fits = 0  # updates whose laser fit fell below POOR_FIT_SHARE of the average
+        self._fit_average = math.nan
 
     # ------------------------------------------------------------------ initial belief
 
@@ -143,7 +151,20 @@ class LocalizationStack:
         self.last_scans = [s.scan for s in scans]
         ran = self.amcl.update(self.odom, self.last_scans)
         self.updates += int(ran)
+        if ran:
+            self._judge_fit(self.amcl.last_fit)
         return ran
+
+    def _judge_fit(self, fit: float) -> None:
+        if not math.isfinite(fit):
+            return
+        average = self._fit_average
+        if math.isfinite(average) and fit < POOR_FIT_SHARE * average:
+            self.poor_fits += 1  # kept out of the average: it would learn the bad fit
+            return
+        self._fit_average = (
+            fit if math.isnan(average) else average + FIT_AVERAGE_ALPHA * (fit - average)
+        )
 
     def on_vision(self, t: float, result: Any) -> str | None:
         fix = getattr(result, "fix", None)
@@ -169,6 +190,10 @@ class LocalizationStack:
             "lost": sigma > self.lost_sigma_m,
             "random_fraction": round(self.amcl.random_fraction, 4),
             "odometry_jumps": self.odometry_guard.jumps,
+            "laser_fit": round(float(self.amcl.last_fit), 4)
+            if math.isfinite(self.amcl.last_fit)
+            else None,
+            "poor_fits": self.poor_fits,
         }
         if self.fusion is not None:
             out["fusion"] = self.fusion.counters()

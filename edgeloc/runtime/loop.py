@@ -319,7 +319,8 @@ class Loop:
 
     def counters_view(self, stack: dict[str, Any] | None = None) -> dict[str, Any]:
         """The fault counters an operator sees in every record (cumulative since start):
-        the loop's own, and the stack's odometry jumps."""
+        the loop's own, and the stack's odometry jumps and laser fit (the last update's,
+        and how many updates fitted poorly)."""
         c = self.counters
         stack = self.stack.status() if stack is None else stack
         return {
@@ -334,6 +335,8 @@ class Loop:
             "pnp_fallbacks": c.pnp_fallbacks,
             "rejections": dict(c.rejections),
             "odometry_jumps": int(stack.get("odometry_jumps", 0)),
+            "poor_fits": int(stack.get("poor_fits", 0)),
+            "laser_fit": stack.get("laser_fit"),
             "stale_ticks": c.stale_ticks,
             "holds": c.holds,
         }
