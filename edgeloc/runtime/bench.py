@@ -111,12 +111,28 @@ def amcl_figures() -> dict[str, float]:
     }
 
 
-def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
+def loop_figures(
+    cfg: Any, sim_seconds: float = 60.0, tracker: dict[str, int] | None = None
+) -> dict[str, float]:
     """The loop's own CPU per simulated second (simulator and rendering excluded), with the
-    camera rendering every frame at 30 Hz and both lasers at their device rates."""
+    camera rendering every frame at 30 Hz and both lasers at their device rates, and the
+    landmark fixes it made. ``tracker`` overrides QR tracker settings (the baseline)."""
     from edgeloc.runtime.simjob import SimOptions, build
 
     run = build(cfg, SimOptions(fusion="gated", camera="always"))
+    vision = run.loop.vision
+    for k, v in (tracker or {}).items():
+        setattr(vision._tracker, k, v)
+    fixes = 0
+    process = vision.process
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        nonlocal fixes
+        result = process(*args, **kwargs)
+        fixes += result.fix is not None
+        return result
+
+    vision.process = counted
     t0 = time.process_time()
     sim0 = run.clock.sim_cpu_s
     while run.scenario.now < sim_seconds and not run.scenario.route_done:
@@ -129,6 +145,7 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
     run.loop.close()
     return {
         "loop_cpu_share": loop_cpu / run.scenario.now,
+        "loop_fixes_per_min": 60.0 * fixes / run.scenario.now,
         "loop_sim_seconds": run.scenario.now,
         "loop_camera_frames": summary["camera_frames"],
         "loop_ticks": summary["ticks"],
@@ -136,6 +153,11 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
         "sim_cpu_per_sim_s": sim_cpu / run.scenario.now,
         **{f"stage_{k}_mean_ms": v["mean_ms"] for k, v in summary["stages"].items()},
     }
+
+
+# The session-1 tracker: every tracked code decoded in its crop each frame, the full frame
+# scanned every frame while nothing is tracked.
+DECODE_EVERY_FRAME = {"verify_every": 1, "search_every": 1}
 
 
 _CHILD = r"""
@@ -405,17 +427,22 @@ def robot_figures(cfg: Any, sim_seconds: float = 10.0) -> dict[str, Any]:
     tmp = Path(tempfile.mkdtemp(prefix="edgeloc-bench-"))
     try:
         rec = record_inputs(cfg, tmp, sim_seconds)
-        out = subprocess.run(
-            [sys.executable, "-m", "edgeloc.runtime.bench", "robot-child", str(tmp)],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
+        figures = run_robot_child(tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    figures = json.loads(out.stdout.strip().splitlines()[-1])
     figures["robot_recorded_frames"] = rec["frames"]
     return figures
+
+
+def run_robot_child(directory: Path) -> dict[str, Any]:
+    """:func:`robot_child` in a fresh interpreter (nothing imported by this one counts)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "edgeloc.runtime.bench", "robot-child", str(directory)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
@@ -424,8 +451,13 @@ def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"pinned_cpu": cpu, "atom_slowdown_assumed": ATOM_SLOWDOWN}
     out.update(vision_figures(cfg, clock))
     out.update(amcl_figures())
-    out.update(loop_figures(cfg, 20.0 if quick else 60.0))
+    seconds = 20.0 if quick else 60.0
+    out.update(loop_figures(cfg, seconds))
+    base = loop_figures(cfg, seconds, DECODE_EVERY_FRAME)
+    out["baseline_loop_cpu_share"] = base["loop_cpu_share"]
+    out["baseline_loop_fixes_per_min"] = base["loop_fixes_per_min"]
     out.update(process_figures(10.0 if quick else 20.0))
+    out.update(robot_figures(cfg, 5.0 if quick else 10.0))
     out.update(_driver_figures())
     out["budgets"] = BUDGETS
     return out
@@ -443,66 +475,67 @@ def _driver_figures() -> dict[str, float]:
     }
 
 
+# (label, our figure, baseline label, baseline figure, budget) per table row
+ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
+    ("threshold, integral image (ms)", "threshold_ms", "naive window mean",
+     "threshold_naive_ms", None),
+    ("threshold, downscaled x2 (ms)", "threshold_downscaled_ms", "full size", "threshold_ms", None),
+    ("detect, code in view (ms)", "detect_code_ms", "OpenCV QR", "opencv_qr_code_ms", None),
+    ("detect, no code (ms)", "detect_no_code_ms", "OpenCV QR", "opencv_qr_no_code_ms", None),
+    ("vision, no code (ms)", "no_code_ms", "paper pipeline", "paper_no_code_ms",
+     "vision_no_code_ms"),
+    ("image -> robot pose, tracking (ms)", "one_code_tracking_ms", "paper pipeline",
+     "paper_one_code_ms", "vision_one_code_ms"),
+    ("image -> robot pose, full frame (ms)", "one_code_full_frame_ms", "paper pipeline",
+     "paper_one_code_ms", None),
+    ("AMCL update, 500 p, 2x60 beams (ms)", "amcl_update_ms", "", "", "amcl_update_ms"),
+    ("whole loop, share of one core", "loop_cpu_share", "decode every frame",
+     "baseline_loop_cpu_share", "loop_cpu_share"),
+    ("landmark fixes per minute", "loop_fixes_per_min", "decode every frame",
+     "baseline_loop_fixes_per_min", None),
+    ("peak RSS, robot process (MB)", "robot_hwm_mb", "python+numpy+cv2",
+     "baseline_rss_numpy_cv2_mb", "rss_mb"),
+    ("peak RSS incl. simulator (MB)", "rss_mb", "python+numpy+cv2", "baseline_rss_numpy_cv2_mb",
+     None),
+    ("start-up to first pose, robot (s)", "robot_first_pose_s", "import numpy+cv2",
+     "baseline_import_numpy_cv2_s", None),
+    ("start-up to first pose, sim (s)", "startup_to_first_pose_s", "import numpy+cv2",
+     "baseline_import_numpy_cv2_s", "startup_to_first_pose_s"),
+    ("SICK scan decode (us)", "decode_sick_us", "", "", None),
+    ("URG scan decode (us)", "decode_urg_us", "", "", None),
+    ("rFLEX packet decode (us)", "decode_rflex_us", "", "", None),
+)  # fmt: skip
+
+
 def table(r: dict[str, Any]) -> str:
-    rows = [
-        (
-            "threshold, integral image (ms)",
-            r["threshold_ms"],
-            "naive window mean",
-            r["threshold_naive_ms"],
-        ),
-        (
-            "threshold, downscaled x2 (ms)",
-            r["threshold_downscaled_ms"],
-            "full size",
-            r["threshold_ms"],
-        ),
-        ("detect, code in view (ms)", r["detect_code_ms"], "OpenCV QR", r["opencv_qr_code_ms"]),
-        ("detect, no code (ms)", r["detect_no_code_ms"], "OpenCV QR", r["opencv_qr_no_code_ms"]),
-        ("vision, no code (ms)", r["no_code_ms"], "paper pipeline", r["paper_no_code_ms"]),
-        (
-            "image -> robot pose, tracking (ms)",
-            r["one_code_tracking_ms"],
-            "paper pipeline",
-            r["paper_one_code_ms"],
-        ),
-        (
-            "image -> robot pose, full frame (ms)",
-            r["one_code_full_frame_ms"],
-            "paper pipeline",
-            r["paper_one_code_ms"],
-        ),
-        ("AMCL update, 500 p, 2x60 beams (ms)", r["amcl_update_ms"], "", math.nan),
-        ("whole loop, share of one core", r["loop_cpu_share"], "", math.nan),
-        (
-            "peak RSS incl. simulator (MB)",
-            r["rss_mb"],
-            "python+numpy+cv2",
-            r["baseline_rss_numpy_cv2_mb"],
-        ),
-        (
-            "start-up to first pose (s)",
-            r["startup_to_first_pose_s"],
-            "import numpy+cv2",
-            r["baseline_import_numpy_cv2_s"],
-        ),
-        ("SICK scan decode (us)", r["decode_sick_us"], "", math.nan),
-        ("URG scan decode (us)", r["decode_urg_us"], "", math.nan),
-        ("rFLEX packet decode (us)", r["decode_rflex_us"], "", math.nan),
-    ]
-    lines = [f"{'figure':<38} {'ours':>9}  {'baseline':<18} {'value':>9} {'ratio':>7}"]
-    for name, ours, base_name, base in rows:
-        ratio = f"{base / ours:7.1f}x" if base_name and ours > 0 else ""
-        base_text = f"{base:9.3f}" if base_name else ""
-        lines.append(f"{name:<38} {ours:9.3f}  {base_name:<18} {base_text} {ratio}")
+    """Every figure beside its same-run baseline, the ratio (baseline / ours) and, where
+    the issue sets one, the budget and its verdict."""
+    verdicts = within_budget(r)
+    head = f"{'figure':<37} {'ours':>9}  {'baseline':<18} {'value':>9} {'ratio':>7}  budget"
+    lines = [head]
+    for name, ours_key, base_name, base_key, budget in ROWS:
+        if ours_key not in r:
+            continue
+        ours = float(r[ours_key])
+        base = float(r[base_key]) if base_key in r else math.nan
+        ratio = f"{base / ours:6.1f}x" if base_key in r and ours > 0 else ""
+        base_text = f"{base:9.3f}" if base_key in r else ""
+        verdict = ""
+        if budget is not None:
+            ok = verdicts.get(budget)
+            verdict = f"<= {BUDGETS[budget]:g} {'ok' if ok else 'MISSED'}"
+        lines.append(
+            f"{name:<37} {ours:9.3f}  {base_name:<18} {base_text:>9} {ratio:>7}  {verdict}"
+        )
     b = BUDGETS
     share = r["loop_cpu_share"]
+    rss = r.get("robot_hwm_mb", r["rss_mb"])
     lines += [
         "",
         f"budgets (one Atom core assumed {ATOM_SLOWDOWN:g}x slower than one core here):",
         f"  whole loop {share * 100:.1f} % of one core (budget "
         f"{b['loop_cpu_share'] * 100:.0f} %) = {share * ATOM_SLOWDOWN * 100:.0f} % of an Atom core",
-        f"  RSS {r['rss_mb']:.0f} MB (budget {b['rss_mb']:.0f}), start-up "
+        f"  RSS of the robot process {rss:.0f} MB peak (budget {b['rss_mb']:.0f}), start-up "
         f"{r['startup_to_first_pose_s']:.2f} s (budget {b['startup_to_first_pose_s']:.0f} s)",
         f"  vision {r['no_code_ms']:.2f} ms no code (budget {b['vision_no_code_ms']}),"
         f" {r['one_code_tracking_ms']:.2f} ms one code (budget {b['vision_one_code_ms']}),"
@@ -510,13 +543,22 @@ def table(r: dict[str, Any]) -> str:
         f"  KLD: {r['amcl_particles_after_convergence']} particles when converged "
         "(min 100, max 2000)",
     ]
+    if "robot_rss_stages_mb" in r:
+        stages = r["robot_rss_stages_mb"]
+        steps, prev = [], 0.0
+        for k, v in stages.items():
+            if k.startswith("hwm"):
+                continue
+            steps.append(f"{k} {v - prev:+.0f}")
+            prev = v
+        lines.append(f"  robot RSS by stage (MB): {', '.join(steps)}")
     return "\n".join(lines)
 
 
 def within_budget(r: dict[str, Any]) -> dict[str, bool]:
     measured = {
         "loop_cpu_share": r["loop_cpu_share"],
-        "rss_mb": r["rss_mb"],
+        "rss_mb": r.get("robot_hwm_mb", r["rss_mb"]),  # the robot's own process
         "startup_to_first_pose_s": r["startup_to_first_pose_s"],
         "vision_no_code_ms": r["no_code_ms"],
         "vision_one_code_ms": r["one_code_tracking_ms"],
