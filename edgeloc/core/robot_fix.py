@@ -30,7 +30,6 @@ from edgeloc.core.geometry import (
     circular_mean,
     information_weighted_mean,
     rpy_from_matrix,
-    se3_inverse,
     se3_to_se2,
     wrap_angle,
 )
@@ -82,6 +81,28 @@ class FixLimits:
     agree_rad: float = math.radians(8.0)
 
 
+# the six perturbations of the numerical Jacobian: three shifts, three small turns I + [w]x
+_EPS = 1e-6
+_SHIFTS = _EPS * np.eye(3)
+_TURNS = np.array(
+    [
+        [[1.0, 0.0, 0.0], [0.0, 1.0, -_EPS], [0.0, _EPS, 1.0]],
+        [[1.0, 0.0, _EPS], [0.0, 1.0, 0.0], [-_EPS, 0.0, 1.0]],
+        [[1.0, -_EPS, 0.0], [_EPS, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    ]
+)
+
+
+def _rigid_inverse(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``se3_inverse`` for a float64 4x4 (hot path: no conversions)."""
+    out = np.empty((4, 4))
+    rt = t[:3, :3].T
+    out[:3, :3] = rt
+    out[:3, 3] = -(rt @ t[:3, 3])
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def landmark_fix(
     payload: str,
     T_map_landmark: NDArray[np.float64],
@@ -102,17 +123,13 @@ def landmark_fix(
     Tilt then enters only to second order. The full 6-DoF composition still supplies
     the z / roll / pitch residuals.
     """
-    inv_bc = se3_inverse(T_base_camera)
-    t_mb = T_map_landmark @ se3_inverse(T_camera_landmark) @ inv_bc
+    inv_bc = _rigid_inverse(T_base_camera)
+    t_mb = T_map_landmark @ _rigid_inverse(T_camera_landmark) @ inv_bc
     # the measured pose and its six perturbations (numerical Jacobian), all at once
-    eps = 1e-6
+    eps = _EPS
     stack = np.repeat(T_camera_landmark[None], 7, axis=0)
-    stack[1:4, :3, 3] += eps * np.eye(3)
-    for i in range(3):
-        w = np.zeros(3)
-        w[i] = eps
-        skew = np.array([[1.0, -w[2], w[1]], [w[2], 1.0, -w[0]], [-w[1], w[0], 1.0]])
-        stack[4 + i, :3, :3] = skew @ T_camera_landmark[:3, :3]
+    stack[1:4, :3, 3] += _SHIFTS
+    stack[4:7, :3, :3] = _TURNS @ T_camera_landmark[:3, :3]
     if planar:
         base_l = T_base_camera @ stack
         map_l = se3_to_se2(T_map_landmark)
