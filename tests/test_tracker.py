@@ -113,3 +113,24 @@ def test_the_full_frame_pass_overrides_a_followed_code_it_decodes_differently(dr
     tr._follow = lambda _crop, _track, c: qr.Detection(A, c, 1.0, 0.1, True, c, followed=True)
     dets = tr.update(swapped)
     assert [d.payload for d in dets] == [B]
+
+
+def test_with_nothing_tracked_the_full_frame_is_scanned_every_search_every_frames(drift):
+    blank = np.full_like(drift[0], 128)
+    tr = qr.Tracker(search_every=2)
+    scanned = []
+    for _ in range(5):
+        assert tr.update(blank) == []
+        scanned.append(tr.searched)
+        assert (tr.grey is not None) == tr.searched
+    assert scanned == [True, False, True, False, True]  # the first frame always
+    tr.reset()
+    assert [d.payload for d in tr.update(drift[0])] == [A] and tr.searched
+    tr.update(drift[1])
+    assert not tr.searched  # tracked: the crop only
+
+
+def test_a_lost_track_is_searched_for_at_once(drift):
+    tr = qr.Tracker(search_every=3, full_frame_every=100)
+    tr.update(drift[0])
+    assert tr.update(np.full_like(drift[0], 128)) == [] and tr.searched

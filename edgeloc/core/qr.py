@@ -605,6 +605,7 @@ def _unique_raw(found: list[Decoded]) -> list[Decoded]:
 # clear disagreements among >= 353 clearly read modules. A follow is accepted with at most
 # MAX_GRID_ERRORS disagreements among at least MIN_GRID_COMPARED of the modules.
 MAX_GRID_ERRORS = 4
+_NEVER = 1 << 30  # frames since a full-frame scan, before the first one
 MIN_GRID_COMPARED = 0.6
 
 
@@ -635,15 +636,19 @@ class Tracker:
     as a crop. A code decoded within the last ``verify_every`` frames is *followed* there
     without decoding: its corners are refined from the prediction and its module grid is
     read and compared with the grid read when it was last decoded; at most
-    ``max_grid_errors`` clearly differing modules keep its payload (a swapped code differs
-    in at least 18, see :data:`MAX_GRID_ERRORS`). Otherwise, or when following fails, the crop
-    is decoded. The full frame is decoded as well when a track was lost, when there are
-    no tracks, or every ``full_frame_every`` frames so codes entering the view are picked
-    up; with nothing tracked, the full frame is scanned every ``search_every`` frames (1:
-    every frame). A code decoded there overrides a followed one at the same place. A track is
-    dropped after ``max_misses`` frames without its code. ``roi_fallback`` (e.g. the
-    paper's threshold) is applied to a track's crop and decoded again when the plain
-    crop fails: cheap, since the crop is small, and it rescues codes under glare.
+    ``max_grid_errors`` clearly differing modules keep its payload (a swapped code
+    differs in at least 18, see :data:`MAX_GRID_ERRORS`). Otherwise, or when following
+    fails, the crop is decoded.
+
+    The full frame is decoded as well when a track was lost, every ``full_frame_every``
+    frames while codes are tracked (to pick up codes entering the view), and every
+    ``search_every`` frames while nothing is tracked (2: 15 Hz at 30 fps; a code coming
+    into view is picked up one frame later at worst, and the bench's loop shows no
+    landmark passage missed). A code decoded there overrides a followed one in its
+    place. A track is dropped after ``max_misses`` frames without its code.
+    ``roi_fallback`` (e.g. the paper's threshold) is applied to a track's crop and
+    decoded again when the plain crop fails: cheap, since the crop is small, and it
+    rescues codes under glare.
 
     Counters: ``full_frames`` (full-frame decodes), ``roi_decodes`` (tracked crops looked
     at, decoded or followed), ``roi_followed`` (of those, followed without decoding).
@@ -663,7 +668,7 @@ class Tracker:
         roi_fallback: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
         verify_every: int = 10,
         max_grid_errors: int = MAX_GRID_ERRORS,
-        search_every: int = 1,
+        search_every: int = 2,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback
@@ -678,14 +683,14 @@ class Tracker:
         self.grey: NDArray[np.uint8] | None = None  # the last update's full grey frame
         self._decode = decoder(backend)
         self._tracks: list[_Track] = []
-        self._frames_since_full = 0
+        self._frames_since_full = _NEVER  # the first frame is always scanned
         self.full_frames = 0
         self.roi_decodes = 0
         self.roi_followed = 0
 
     def reset(self) -> None:
         self._tracks.clear()
-        self._frames_since_full = 0
+        self._frames_since_full = _NEVER
 
     @property
     def tracks(self) -> list[tuple[str, NDArray[np.float64]]]:

@@ -123,13 +123,19 @@ def loop_figures(
     vision = run.loop.vision
     for k, v in (tracker or {}).items():
         setattr(vision._tracker, k, v)
-    fixes = 0
+    fixes = frames = passages = 0
+    last_fixed: dict[str, int] = {}
     process = vision.process
 
     def counted(*args: Any, **kwargs: Any) -> Any:
-        nonlocal fixes
+        nonlocal fixes, frames, passages
         result = process(*args, **kwargs)
         fixes += result.fix is not None
+        frames += 1
+        for o in result.observations:  # a passage: fixed again after >= 30 frames without
+            code = o.detection.payload
+            passages += frames - last_fixed.get(code, -(10**9)) > 30
+            last_fixed[code] = frames
         return result
 
     vision.process = counted
@@ -146,6 +152,7 @@ def loop_figures(
     return {
         "loop_cpu_share": loop_cpu / run.scenario.now,
         "loop_fixes_per_min": 60.0 * fixes / run.scenario.now,
+        "loop_landmark_passages": passages,
         "loop_sim_seconds": run.scenario.now,
         "loop_camera_frames": summary["camera_frames"],
         "loop_ticks": summary["ticks"],
@@ -456,6 +463,7 @@ def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
     base = loop_figures(cfg, seconds, DECODE_EVERY_FRAME)
     out["baseline_loop_cpu_share"] = base["loop_cpu_share"]
     out["baseline_loop_fixes_per_min"] = base["loop_fixes_per_min"]
+    out["baseline_loop_landmark_passages"] = base["loop_landmark_passages"]
     out.update(process_figures(10.0 if quick else 20.0))
     out.update(robot_figures(cfg, 5.0 if quick else 10.0))
     out.update(_driver_figures())
@@ -493,6 +501,8 @@ ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
      "baseline_loop_cpu_share", "loop_cpu_share"),
     ("landmark fixes per minute", "loop_fixes_per_min", "decode every frame",
      "baseline_loop_fixes_per_min", None),
+    ("landmark passages fixed", "loop_landmark_passages", "decode every frame",
+     "baseline_loop_landmark_passages", None),
     ("peak RSS, robot process (MB)", "robot_hwm_mb", "python+numpy+cv2",
      "baseline_rss_numpy_cv2_mb", "rss_mb"),
     ("peak RSS incl. simulator (MB)", "rss_mb", "python+numpy+cv2", "baseline_rss_numpy_cv2_mb",
