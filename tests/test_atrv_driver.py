@@ -52,10 +52,8 @@ class SimTime:
 
 def open_base(url: str, clock: SimTime, **params: object) -> AtrvBase:
     def factory(u: str, **kw: object) -> serial.SerialBase:
-        port = serial.serial_for_url(u, do_not_open=True, **kw)
-        port._clock = clock  # the emulator behind the port runs on simulated time
-        port.open()
-        return port
+        # the emulator behind the port runs on simulated time
+        return serial.serial_for_url(u, clock=clock, sleep=clock.sleep, **kw)
 
     return AtrvBase(
         BaseParams(port=url, **params), clock=clock, sleep=clock.sleep, serial_factory=factory

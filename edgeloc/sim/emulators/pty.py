@@ -214,7 +214,9 @@ class PtyServer:
         except OSError:
             data = b""
         if data:
-            self.line.host_sends(data, host_baud, now + len(data) * 10 / host_baud)
+            # A USB device (CDC-ACM) takes the host's bytes at bus speed, whatever the baud.
+            wire_s = 0.0 if self.line.emulator.any_baud else len(data) * 10 / host_baud
+            self.line.host_sends(data, host_baud, now + wire_s)
         out = self.line.host_receives(host_baud, now)
         if out:
             try:
