@@ -40,7 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "10 cm scale bar with a ruler.",
     )
     _add_pose(sheet, optional=True)
-    sheet.add_argument("--size-cm", type=float, default=21.0, help="symbol width (default 21)")
+    sheet.add_argument(
+        "--size-cm",
+        type=float,
+        default=None,
+        help="symbol width (default 21, or 25 with --sign: a 25x25 code's modules are finer)",
+    )
     sheet.add_argument(
         "-o", "--output", required=True, help="FILE.{svg,pdf,png}, or DIR with --batch"
     )
@@ -125,6 +130,10 @@ def _sheet(args: argparse.Namespace) -> int:
     from edgeloc.runtime.sheet import write_sheet
 
     key = _site_key(args, required=args.sign)
+    if args.size_cm is None:
+        # A signed code has 25 modules instead of 21: at 21 cm its 8.4 mm modules decode
+        # only 40 % of the time at 2 m in the simulator, at 25 cm 92 % (docs/sim-camera.md).
+        args.size_cm = 25.0 if args.sign else 21.0
     if args.batch is None:
         if any(getattr(args, n.upper()) is None for n in POSE_ARGS):
             raise EdgelocError("sheet needs X Y Z ROLL PITCH YAW, or --batch FILE.csv")
