@@ -44,6 +44,9 @@ def main() -> None:
         pipe.detect = lambda rgb: _detect_fallback_on_search(pipe, rgb)
     classes: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     fixes = 0
+    last_seen: dict[str, int] = {}
+    passages = 0
+    frame_no = 0
     original = pipe.process
 
     def process(rgb, depth=None, **kw):
@@ -56,7 +59,13 @@ def main() -> None:
         name = f"codes={len(r.detections)} tracks_before={min(tracks, 2)} light={int(light)}"
         classes[name][0] += 1
         classes[name][1] += dt
+        nonlocal passages, frame_no
         fixes += r.fix is not None
+        frame_no += 1
+        for o in r.observations:  # a passage: a code fixed after >= 1 s without it
+            p = o.detection.payload
+            passages += frame_no - last_seen.get(p, -(10**9)) > 30
+            last_seen[p] = frame_no
         return r
 
     pipe.process = process
@@ -75,7 +84,7 @@ def main() -> None:
     run.loop.close()
     sim_s = run.scenario.now
     print(f"loop share {100 * total / sim_s:.2f} % over {sim_s:.0f} s, frames {s['camera_frames']}")
-    print(f"fixes {fixes} ({60 * fixes / sim_s:.0f}/min)")
+    print(f"fixes {fixes} ({60 * fixes / sim_s:.0f}/min), landmark passages {passages}")
     for k, v in s["stages"].items():
         print(f"  stage {k:<10} {v['mean_ms']:.3f} ms")
     n_all = sum(v[0] for v in classes.values())
