@@ -12,6 +12,7 @@ plausible range (non-positive or beyond ``MAX_RANGE_M``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -229,35 +230,41 @@ def depth_points(
         z = sub[vs, us].astype(np.float64)
         uv = np.stack([us * stride + rgb_box.x0, vs * stride + rgb_box.y0], -1).astype(np.float64)
         return camera.rgb.rays(uv) * z[:, None], uv
-    t = np.asarray(camera.depth_to_rgb, dtype=np.float64)
-    corners = np.array(
-        [
-            [rgb_box.x0, rgb_box.y0],
-            [rgb_box.x1, rgb_box.y0],
-            [rgb_box.x0, rgb_box.y1],
-            [rgb_box.x1, rgb_box.y1],
-        ],
-        dtype=np.float64,
+    tx, ty, tz = (float(v) for v in camera.depth_to_rgb)
+    rgb, dep = camera.rgb, camera.depth
+    # the box's corners at the nearest and farthest range, seen from the depth camera
+    xs = [(rgb_box.x0 - rgb.cx) / rgb.fx, (rgb_box.x1 - rgb.cx) / rgb.fx]
+    ys = [(rgb_box.y0 - rgb.cy) / rgb.fy, (rgb_box.y1 - rgb.cy) / rgb.fy]
+    us_d, vs_d = [], []
+    for r in ranges:
+        z = r + tz
+        us_d += [dep.fx * (x * r + tx) / z + dep.cx for x in xs]
+        vs_d += [dep.fy * (y * r + ty) / z + dep.cy for y in ys]
+    dbox = Box(
+        max(math.floor(min(us_d) - 1.0), 0),
+        max(math.floor(min(vs_d) - 1.0), 0),
+        min(math.ceil(max(us_d) + 1.0) + 1, w),
+        min(math.ceil(max(vs_d) + 1.0) + 1, h),
     )
-    rays = camera.rgb.rays(corners)
-    near = camera.depth.project(rays * ranges[0] + t)
-    far = camera.depth.project(rays * ranges[1] + t)
-    dbox = Box.around(np.vstack([near, far]), 1.0, w, h)
     if dbox.empty:
         return np.zeros((0, 3)), np.zeros((0, 2))
     sub = camera.depth_metres(d[dbox.y0 : dbox.y1 : stride, dbox.x0 : dbox.x1 : stride])
     vs, us = np.nonzero(np.isfinite(sub))
     z = sub[vs, us].astype(np.float64)
-    duv = np.stack([us * stride + dbox.x0, vs * stride + dbox.y0], -1).astype(np.float64)
-    pts = camera.depth.rays(duv) * z[:, None] - t
-    uv = camera.rgb.project(pts)
+    # back-project in the depth camera, shift into the RGB camera, project
+    px = ((us * stride + dbox.x0 - dep.cx) / dep.fx) * z - tx
+    py = ((vs * stride + dbox.y0 - dep.cy) / dep.fy) * z - ty
+    pz = z - tz
+    u = rgb.fx * px / pz + rgb.cx
+    v = rgb.fy * py / pz + rgb.cy
     keep = (
-        (uv[:, 0] >= rgb_box.x0 - 0.5)
-        & (uv[:, 0] < rgb_box.x1 - 0.5)
-        & (uv[:, 1] >= rgb_box.y0 - 0.5)
-        & (uv[:, 1] < rgb_box.y1 - 0.5)
+        (u >= rgb_box.x0 - 0.5)
+        & (u < rgb_box.x1 - 0.5)
+        & (v >= rgb_box.y0 - 0.5)
+        & (v < rgb_box.y1 - 0.5)
     )
-    return pts[keep], uv[keep]
+    pts = np.column_stack([px[keep], py[keep], pz[keep]])
+    return pts, np.column_stack([u[keep], v[keep]])
 
 
 def register_to_rgb(
