@@ -205,6 +205,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
         make_fusion,
         make_vision,
         sensor_mounts,
+        site_key,
     )
     from edgeloc.runtime.localizer import LocalizationStack
     from edgeloc.runtime.loop import Loop
@@ -229,7 +230,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
         "laps": options.laps,
     }
     if world is None:
-        scenario = Scenario.from_params(sim_params, **common)
+        scenario = Scenario.from_params(sim_params, site_key=site_key(cfg), **common)
     else:
         scenario = Scenario(
             world,

@@ -228,12 +228,16 @@ class Scenario:
         mounts: SensorMounts | None = None,
         base: BaseParams | None = None,
         odometry: OdometryParams | None = None,
+        site_key: bytes | None = None,
         **kwargs: Any,
     ) -> Scenario:
-        """A scenario from the ``[sim]`` section (world file, variant, seed, lasers)."""
+        """A scenario from the ``[sim]`` section (world file, variant, seed, lasers);
+        ``site_key`` signs the landmarks of a world with ``signed_landmarks``."""
         from edgeloc.sim.world import load_world
 
-        world = load_world(params.world, changes=("changed",) if params.changed else ())
+        world = load_world(
+            params.world, changes=("changed",) if params.changed else (), site_key=site_key
+        )
         return cls(
             world,
             seed=params.seed,

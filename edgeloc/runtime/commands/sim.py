@@ -102,10 +102,12 @@ def run(args: argparse.Namespace) -> int:
     return _drive(args, cfg, world_name, changed, seed)
 
 
-def _world(name: str, changed: bool):
+def _world(name: str, changed: bool, cfg: Any = None):
+    from edgeloc.runtime.factory import site_key
     from edgeloc.sim.world import load_world
 
-    return load_world(name, changes=("changed",) if changed else ())
+    key = site_key(cfg) if cfg is not None else None
+    return load_world(name, changes=("changed",) if changed else (), site_key=key)
 
 
 # --------------------------------------------------------------------------- drive
@@ -200,7 +202,7 @@ def _render(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, 
         raise ConfigError("sim render needs exactly one of --pose X Y YAW or --under-landmark K")
     if not args.output:
         raise ConfigError("sim render needs -o FRAME.png")
-    world = _world(world_name, changed)
+    world = _world(world_name, changed, cfg)
     from edgeloc.runtime.factory import sensor_mounts, sim_camera_model
 
     mounts = sensor_mounts(cfg)
