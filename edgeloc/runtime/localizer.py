@@ -9,6 +9,15 @@ the time between two reports is counted as an odometry jump and replaced by the 
 the last plausible step, so AMCL (and everything carried forward with odometry) never sees
 it. The odometry the stack holds is therefore the *guarded* pose: the raw pose with every
 rejected jump taken out.
+
+Without scans (both lasers silent or down) the particles still follow the odometry, step
+by step at AMCL's usual update distance (a prediction with a scan that has no returns, so
+nothing is weighed): the cloud spreads as dead reckoning really does, the covariance in the
+status grows, and landmark fixes meet an honest belief. Were the whole silence applied as
+one motion step when the lasers return, its noise (which grows with the square of the
+step) would scatter the cloud into many clusters at once, and the first scan could pick
+the wrong one: a jump of metres in one tick. Scans older than :data:`SCAN_MAX_AGE_S` are
+not handed to the fusion policy's laser test either (they were taken somewhere else).
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ import numpy as np
 from edgeloc.core.amcl import Amcl, AmclParams
 from edgeloc.core.geometry import se2_between, se2_compose, se2_inverse
 from edgeloc.core.map import OccupancyMap
+from edgeloc.core.sensor_model import RangeScan
 from edgeloc.runtime.messages import OdomSample, ScanSample
 from edgeloc.runtime.settings.odometry_check import OdometryCheck
 
@@ -33,6 +43,12 @@ log = logging.getLogger(__name__)
 #: kidnapping, or a map that no longer matches). Counted, never acted on here.
 POOR_FIT_SHARE = 0.2
 FIT_AVERAGE_ALPHA = 0.05  # running average over ~20 good updates
+#: no scan for this long: odometry alone moves the particles (see the module docstring)
+PREDICT_AFTER_S = 0.5
+#: scans older than this are no evidence for the fusion policy's laser test
+SCAN_MAX_AGE_S = 0.5
+#: the scan of a prediction: no returns, so AMCL moves the particles and weighs nothing
+NO_RETURNS = RangeScan(np.full(1, np.nan), 0.0, 0.0, 1.0)
 
 
 class FusionPolicy(Protocol):
@@ -116,7 +132,9 @@ class LocalizationStack:
         self.odom: np.ndarray | None = None
         self.odom_t: float | None = None
         self.last_scans: list[Any] = []
+        self.last_scans_t: float | None = None
         self.updates = 0
+        self.predictions = 0  # odometry-only steps while no scan came
         self.poor_fits = 0  # updates whose laser fit fell below POOR_FIT_SHARE of the average
         self._fit_average = math.nan
 
@@ -144,11 +162,19 @@ class LocalizationStack:
             self.amcl.move_to(pose)
         self.odom = pose
         self.odom_t = sample.t
+        if self._scans_overdue(sample.t):
+            self.predictions += int(self.amcl.update(pose, [NO_RETURNS]))
+
+    def _scans_overdue(self, t: float) -> bool:
+        return self.last_scans_t is not None and t - self.last_scans_t > PREDICT_AFTER_S
 
     def on_scans(self, t: float, scans: Sequence[ScanSample]) -> bool:
         if self.odom is None:
             return False
+        if self._scans_overdue(t):
+            self.amcl.request_update()  # back after a silence: correct at once
         self.last_scans = [s.scan for s in scans]
+        self.last_scans_t = t
         ran = self.amcl.update(self.odom, self.last_scans)
         self.updates += int(ran)
         if ran:
@@ -170,7 +196,8 @@ class LocalizationStack:
         fix = getattr(result, "fix", None)
         if fix is None or self.fusion is None or self.odom is None:
             return None
-        return self.fusion.apply(self.amcl, fix, t, self.odom, self.last_scans)
+        fresh = self.last_scans_t is not None and t - self.last_scans_t <= SCAN_MAX_AGE_S
+        return self.fusion.apply(self.amcl, fix, t, self.odom, self.last_scans if fresh else [])
 
     # ------------------------------------------------------------------ outputs
 
@@ -187,6 +214,7 @@ class LocalizationStack:
             "clusters": int(est.clusters),
             "sigma_xy_m": round(sigma, 4),
             "updates": self.updates,
+            "predictions": self.predictions,
             "lost": sigma > self.lost_sigma_m,
             "random_fraction": round(self.amcl.random_fraction, 4),
             "odometry_jumps": self.odometry_guard.jumps,
