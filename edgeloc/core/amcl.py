@@ -38,7 +38,7 @@ from edgeloc.core import kld, resample
 from edgeloc.core.geometry import angle_diff, se2_between, se2_compose, wrap_angle
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.motion_model import sample_motion
-from edgeloc.core.sensor_model import LikelihoodField, RangeScan, beam_endpoints
+from edgeloc.core.sensor_model import BeamSkip, LikelihoodField, RangeScan, beam_endpoints
 from edgeloc.schema import Invalid, key, section
 
 Array = NDArray[np.float64]
@@ -99,6 +99,32 @@ class AmclParams:
         minimum=1,
         maximum=100,
     )
+    do_beamskip: bool = key(
+        False,
+        "beam skipping: leave out the beams that too few particles explain, such as those "
+        "that hit unmapped obstacles (Nav2 do_beamskip)",
+    )
+    beam_skip_distance: float = key(
+        0.5,
+        "beam skipping: a beam agrees with a particle when its end point lies this close "
+        "to a mapped obstacle",
+        unit="m",
+        minimum=0.0,
+    )
+    beam_skip_threshold: float = key(
+        0.3,
+        "beam skipping: use a beam only when more than this share of the particles (by "
+        "weight) agree with it",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    beam_skip_error_threshold: float = key(
+        0.9,
+        "beam skipping: when at least this share of the beams would be skipped the cloud "
+        "is probably in the wrong place: use every beam",
+        minimum=0.0,
+        maximum=1.0,
+    )
     laser_max_beams: int = key(60, "beams used per laser and update (evenly subsampled)", minimum=1)
     laser_z_hit: float = key(0.5, "likelihood field: weight of the Gaussian hit term", minimum=0.0)
     laser_z_rand: float = key(0.5, "likelihood field: weight of the uniform term", minimum=0.0)
@@ -149,12 +175,26 @@ class AmclParams:
             )
         if self.laser_z_hit + self.laser_z_rand <= 0:
             raise Invalid("laser_z_hit", "laser_z_hit + laser_z_rand must be positive")
+        if self.do_beamskip and self.beam_skip_distance >= self.laser_likelihood_max_dist:
+            raise Invalid(
+                "beam_skip_distance",
+                f"{self.beam_skip_distance} m must be below laser_likelihood_max_dist "
+                f"{self.laser_likelihood_max_dist} m (the field is flat beyond it)",
+            )
         if self.laser_max_range == 0:
             raise Invalid("laser_max_range", "must be positive or -1")
         if self.recovery_alpha_slow > 0 and self.recovery_alpha_fast <= self.recovery_alpha_slow:
             raise Invalid(
                 "recovery_alpha_fast", "must exceed recovery_alpha_slow (the fast average)"
             )
+
+    @property
+    def beam_skip(self) -> BeamSkip | None:
+        if not self.do_beamskip:
+            return None
+        return BeamSkip(
+            self.beam_skip_distance, self.beam_skip_threshold, self.beam_skip_error_threshold
+        )
 
     @property
     def alphas(self) -> tuple[float, float, float, float]:
@@ -292,6 +332,8 @@ class AmclStats:
     resamples: int = 0
     random_particles: int = 0
     resets: int = 0
+    beams_skipped: int = 0  # summed over updates
+    beam_skip_fallbacks: int = 0  # updates where skipping would have dropped too many
 
 
 class Amcl:
@@ -309,7 +351,9 @@ class Amcl:
             max_dist=params.laser_likelihood_max_dist,
             range_max=None if params.laser_max_range < 0 else params.laser_max_range,
         )
+        self._beam_skip = params.beam_skip
         self.stats = AmclStats()
+        self.last_skipped = 0.0  # share of the beams beam skipping left out last update
         self.w_slow = 0.0  # bias-corrected running averages of the fit (see _weigh)
         self.w_fast = 0.0
         self._fit_ema = [0.0, 0.0]
@@ -389,9 +433,13 @@ class Amcl:
         mb = self.params.laser_max_beams
         prepared = [(s, beam_endpoints(s, mb)) for s in scans]
         self._prepared = prepared
-        loglik, beams = self.model.log_likelihood(self.particles, prepared)
-        if beams == 0:
+        scored = self.model.scan_fit(self.particles, prepared, self.weights, self._beam_skip)
+        if scored.beams == 0:
             return
+        self.stats.beams_skipped += scored.skipped
+        self.stats.beam_skip_fallbacks += scored.fallback
+        self.last_skipped = scored.skipped / scored.beams_all
+        loglik, beams = scored.total, scored.beams
         fit = np.exp(loglik / beams)
         w_avg = float(self.weights @ fit)
         self.last_fit = w_avg

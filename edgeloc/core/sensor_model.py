@@ -75,6 +75,33 @@ def beam_endpoints(scan: RangeScan, max_beams: int) -> NDArray[np.float32]:
     return out
 
 
+@dataclass(frozen=True)
+class BeamSkip:
+    """Nav2's beam skipping (``do_beamskip``): leave out the beams that the particle cloud
+    as a whole cannot explain, such as those that hit an unmapped obstacle.
+
+    A beam is used when more than ``threshold`` of the particles (by weight) put its end
+    point within ``distance`` of a mapped obstacle; when at least ``error_threshold`` of
+    the beams would go, the cloud probably sits in the wrong place and every beam is used.
+    """
+
+    distance: float
+    threshold: float
+    error_threshold: float
+
+
+@dataclass(frozen=True, eq=False)
+class ScanFit:
+    """Log-likelihood of poses against scans, over the beams used and over all beams."""
+
+    total: NDArray[np.float64]  # (N,) over the beams used
+    beams: int  # beams used
+    total_all: NDArray[np.float64]  # (N,) over every valid beam
+    beams_all: int
+    skipped: int  # beams left out by beam skipping
+    fallback: bool  # skipping would have left out too many: all beams used
+
+
 class LikelihoodField:
     """The sensor model bound to one map and one set of parameters."""
 
@@ -130,8 +157,21 @@ class LikelihoodField:
     ) -> tuple[NDArray[np.float64], int]:
         """Sum of beam log-likelihoods per pose ``(N, 3)``, and the number of beams used.
 
-        ``scans`` pairs each scan with its :func:`beam_endpoints`.
+        ``scans`` pairs each scan with its :func:`beam_endpoints`. Every beam counts (no
+        beam skipping: that needs a particle cloud, see :meth:`scan_fit`).
         """
+        fit = self.scan_fit(poses, scans)
+        return fit.total, fit.beams
+
+    def scan_fit(
+        self,
+        poses: NDArray[np.float64],
+        scans: list[tuple[RangeScan, NDArray[np.float32]]],
+        weights: NDArray[np.float64] | None = None,
+        skip: BeamSkip | None = None,
+    ) -> ScanFit:
+        """Log-likelihood per pose ``(N, 3)``; with ``skip`` and the poses' ``weights`` (a
+        particle cloud), the beams that too few particles explain are left out."""
         g = self._grid_coords(np.asarray(poses, dtype=np.float64))
         n = g.shape[0]
         h, w = self.grid.shape
@@ -147,14 +187,13 @@ class LikelihoodField:
         a[n:, 0] = g[:, 1] * inv + 1.0
         a[n:, 1] = s
         a[n:, 2] = c
-        total = np.zeros(n, dtype=np.float64)
         # Lasers that share a table (the same range_max term) go through in one batch.
         groups: dict[float, list[NDArray[np.float32]]] = {}
         for scan, ends in scans:
             if ends.shape[0]:
                 rm = self.range_max if self.range_max is not None else scan.range_max
                 groups.setdefault(rm, []).append(ends)
-        beams = 0
+        beam_lls: list[tuple[float, NDArray[np.float32]]] = []
         for rm, parts in groups.items():
             ends = parts[0] if len(parts) == 1 else np.concatenate(parts)
             x = np.empty((3, ends.shape[0]), dtype=np.float32)
@@ -167,13 +206,57 @@ class LikelihoodField:
             flat = ij[n:]
             flat *= w + 2
             flat += ij[:n]
-            # A matrix-vector product sums the rows faster than .sum(axis=1).
-            total += self._table(rm).take(flat) @ np.ones(ends.shape[0], dtype=np.float32)
-            beams += ends.shape[0]
+            beam_lls.append((rm, self._table(rm).take(flat)))  # (N, B) per-beam log-lik
         pc = np.clip(a[:n, 0], 0.0, w + 1).astype(np.int32)
         pr = np.clip(a[n:, 0], 0.0, h + 1).astype(np.int32)
-        total += self._pose_table[pr * (w + 2) + pc]
-        return total, beams
+        pose_ll = self._pose_table[pr * (w + 2) + pc].astype(np.float64)
+        if skip is None or weights is None or not beam_lls:
+            total = pose_ll
+            beams = 0
+            for _, ll in beam_lls:
+                # A matrix-vector product sums the rows faster than .sum(axis=1).
+                total = total + ll @ np.ones(ll.shape[1], dtype=np.float32)
+                beams += ll.shape[1]
+            return ScanFit(total, beams, total, beams, 0, False)
+        return self._skipping_fit(beam_lls, pose_ll, weights, skip)
+
+    def _skipping_fit(
+        self,
+        beam_lls: list[tuple[float, NDArray[np.float32]]],
+        pose_ll: NDArray[np.float64],
+        weights: NDArray[np.float64],
+        skip: BeamSkip,
+    ) -> ScanFit:
+        # A beam ends within skip.distance of an obstacle exactly when its tabulated
+        # log-likelihood beats that of skip.distance (the table falls with the distance).
+        wn = (weights / weights.sum()).astype(np.float32)
+        shares = []
+        for rm, ll in beam_lls:
+            limit = np.float32(self.beam_log_likelihood(np.array(skip.distance), rm))
+            near = np.greater(ll, limit, out=np.empty_like(ll), casting="unsafe")
+            shares.append(wn @ near)
+        share = np.concatenate(shares)
+        keep = share > skip.threshold
+        beams = share.size
+        skipped = beams - int(np.count_nonzero(keep))
+        # Nav2's guard: when most beams fit no particle the cloud is probably wrong, and
+        # skipping would hide that; use every beam then.
+        fallback = skipped >= skip.error_threshold * beams
+        if fallback:
+            keep[:] = True
+            skipped = 0
+        both = np.empty((beams, 2), dtype=np.float32)
+        both[:, 0] = 1.0
+        both[:, 1] = keep
+        total_all = pose_ll.copy()
+        total = pose_ll.copy()
+        start = 0
+        for _, ll in beam_lls:
+            sums = ll @ both[start : start + ll.shape[1]]
+            total_all += sums[:, 0]
+            total += sums[:, 1]
+            start += ll.shape[1]
+        return ScanFit(total, beams - skipped, total_all, beams, skipped, fallback)
 
     def mean_beam_log_likelihood(
         self, poses: NDArray[np.float64], scans: list[RangeScan], max_beams: int
