@@ -19,7 +19,8 @@ def figures(**over: float) -> dict:
         baseline_loop_cpu_share=0.105,
         robot_hwm_mb=140.0,
         rss_mb=210.0,
-        startup_to_first_pose_s=1.5,
+        startup_to_first_pose_s=2.5,
+        robot_first_pose_s=1.5,
         amcl_particles_after_convergence=100,
         robot_rss_stages_mb={"python": 26.0, "numpy": 29.0, "hwm_before_run": 99.0, "run": 40.0},
     )
@@ -46,6 +47,13 @@ def test_the_rss_budget_is_judged_on_the_robot_process():
     r = figures()
     del r["robot_hwm_mb"]
     assert not bench.within_budget(r)["rss_mb"]  # no robot figure: the upper bound counts
+
+
+def test_the_start_up_budget_is_judged_on_the_robot_process():
+    assert bench.within_budget(figures())["startup_to_first_pose_s"]  # 1.5 s, sim 2.5 s
+    r = figures()
+    del r["robot_first_pose_s"]
+    assert not bench.within_budget(r)["startup_to_first_pose_s"]
 
 
 def test_rows_skip_missing_figures():

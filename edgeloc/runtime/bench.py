@@ -309,12 +309,14 @@ class _Recorded:
         """Nothing to release: the recording's file belongs to the caller."""
 
 
-def robot_child(directory: str) -> dict[str, Any]:
+def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     """What ``edgeloc run`` holds, fed from a recording (see :func:`record_inputs`):
     config, map, AMCL with the fusion policy, the vision pipeline, every driver module
     and the device adapters, supervision, the loop. Prints nothing; returns the figures
-    (peak and current RSS at each stage, start-up to the first pose, loop CPU)."""
-    t0 = time.monotonic()
+    (peak and current RSS at each stage, start-up to the first pose, loop CPU).
+    ``spawned`` is the wall-clock time the parent started this process, so start-up
+    includes the interpreter."""
+    t0 = time.monotonic() if spawned is None else time.monotonic() - (time.time() - spawned)
     stages: dict[str, float] = {"python": _status_kb("VmRSS") / 1024}
     import pickle
 
@@ -443,8 +445,9 @@ def robot_figures(cfg: Any, sim_seconds: float = 10.0) -> dict[str, Any]:
 
 def run_robot_child(directory: Path) -> dict[str, Any]:
     """:func:`robot_child` in a fresh interpreter (nothing imported by this one counts)."""
+    args = ["-m", "edgeloc.runtime.bench", "robot-child", str(directory), repr(time.time())]
     out = subprocess.run(
-        [sys.executable, "-m", "edgeloc.runtime.bench", "robot-child", str(directory)],
+        [sys.executable, *args],
         capture_output=True,
         text=True,
         check=True,
@@ -508,9 +511,9 @@ ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
     ("peak RSS incl. simulator (MB)", "rss_mb", "python+numpy+cv2", "baseline_rss_numpy_cv2_mb",
      None),
     ("start-up to first pose, robot (s)", "robot_first_pose_s", "import numpy+cv2",
-     "baseline_import_numpy_cv2_s", None),
-    ("start-up to first pose, sim (s)", "startup_to_first_pose_s", "import numpy+cv2",
      "baseline_import_numpy_cv2_s", "startup_to_first_pose_s"),
+    ("start-up to first pose, sim (s)", "startup_to_first_pose_s", "import numpy+cv2",
+     "baseline_import_numpy_cv2_s", None),
     ("SICK scan decode (us)", "decode_sick_us", "", "", None),
     ("URG scan decode (us)", "decode_urg_us", "", "", None),
     ("rFLEX packet decode (us)", "decode_rflex_us", "", "", None),
@@ -540,13 +543,14 @@ def table(r: dict[str, Any]) -> str:
     b = BUDGETS
     share = r["loop_cpu_share"]
     rss = r.get("robot_hwm_mb", r["rss_mb"])
+    start = r.get("robot_first_pose_s", r["startup_to_first_pose_s"])
     lines += [
         "",
         f"budgets (one Atom core assumed {ATOM_SLOWDOWN:g}x slower than one core here):",
         f"  whole loop {share * 100:.1f} % of one core (budget "
         f"{b['loop_cpu_share'] * 100:.0f} %) = {share * ATOM_SLOWDOWN * 100:.0f} % of an Atom core",
-        f"  RSS of the robot process {rss:.0f} MB peak (budget {b['rss_mb']:.0f}), start-up "
-        f"{r['startup_to_first_pose_s']:.2f} s (budget {b['startup_to_first_pose_s']:.0f} s)",
+        f"  robot process: {rss:.0f} MB peak RSS (budget {b['rss_mb']:.0f}), start-up to "
+        f"the first pose {start:.2f} s (budget {b['startup_to_first_pose_s']:.0f} s)",
         f"  vision {r['no_code_ms']:.2f} ms no code (budget {b['vision_no_code_ms']}),"
         f" {r['one_code_tracking_ms']:.2f} ms one code (budget {b['vision_one_code_ms']}),"
         f" AMCL {r['amcl_update_ms']:.2f} ms (budget {b['amcl_update_ms']})",
@@ -569,7 +573,7 @@ def within_budget(r: dict[str, Any]) -> dict[str, bool]:
     measured = {
         "loop_cpu_share": r["loop_cpu_share"],
         "rss_mb": r.get("robot_hwm_mb", r["rss_mb"]),  # the robot's own process
-        "startup_to_first_pose_s": r["startup_to_first_pose_s"],
+        "startup_to_first_pose_s": r.get("robot_first_pose_s", r["startup_to_first_pose_s"]),
         "vision_no_code_ms": r["no_code_ms"],
         "vision_one_code_ms": r["one_code_tracking_ms"],
         "amcl_update_ms": r["amcl_update_ms"],
@@ -582,5 +586,5 @@ def _json_safe(r: dict[str, Any]) -> dict[str, Any]:
 
 
 if __name__ == "__main__":  # the robot-only child of robot_figures
-    if len(sys.argv) == 3 and sys.argv[1] == "robot-child":
-        sys.stdout.write(json.dumps(robot_child(sys.argv[2])) + "\n")
+    if len(sys.argv) == 4 and sys.argv[1] == "robot-child":
+        sys.stdout.write(json.dumps(robot_child(sys.argv[2], float(sys.argv[3]))) + "\n")
