@@ -5,6 +5,16 @@ Budgets are for an Atom: one Atom core is taken as about 6x slower than one core
 machine the bench runs on, so "≤ 8 % of one core here" means about half an Atom core.
 The bench pins itself to one CPU (``sched_setaffinity``) and tells OpenCV to use one
 thread, so the figures are one-core figures.
+
+Memory and start-up are judged on the robot process alone (:func:`robot_figures`): the
+simulated loop runs first and its devices' output (odometry, scans, camera frames) is
+recorded to a temporary directory with the map; a fresh interpreter then builds what
+``edgeloc run`` builds (config, map, AMCL with the fusion policy, vision, every driver
+module, supervision, the loop) and runs it on the recording. The simulator's world and
+renderer are never built there; its peak RSS (``VmHWM``) and RSS by stage are reported.
+The loop's CPU share is measured twice in the same run: with the default tracker and
+with the decode-every-frame tracker (:data:`DECODE_EVERY_FRAME`), beside the landmark
+fixes and landmark passages each one made.
 """
 
 from __future__ import annotations
