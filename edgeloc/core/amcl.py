@@ -43,6 +43,9 @@ from edgeloc.schema import Invalid, key, section
 
 Array = NDArray[np.float64]
 
+CONVERGED_M = 0.5  # Nav2 pf dist_threshold: the cloud counts as converged within this
+CONVERGED_SHARE = 0.95  # … when this share of the weight lies so close
+
 
 @section("amcl", "Adaptive Monte Carlo localization (names and meanings follow Nav2 nav2_amcl)")
 @dataclass(frozen=True)
@@ -100,14 +103,16 @@ class AmclParams:
         maximum=100,
     )
     do_beamskip: bool = key(
-        False,
+        True,
         "beam skipping: leave out the beams that too few particles explain, such as those "
-        "that hit unmapped obstacles (Nav2 do_beamskip)",
+        "that hit unmapped obstacles (Nav2 do_beamskip, off there; here on: simulator's "
+        "changed world 13 cm mean / 1.1 m max error without, 2.7 cm / 9 cm with)",
     )
     beam_skip_distance: float = key(
-        0.5,
+        0.2,
         "beam skipping: a beam agrees with a particle when its end point lies this close "
-        "to a mapped obstacle",
+        "to a mapped obstacle (Nav2: 0.5; that keeps the beams of furniture standing "
+        "within 0.5 m of a wall, which still pulled the changed-world estimate 20 cm off)",
         unit="m",
         minimum=0.0,
     )
@@ -433,14 +438,19 @@ class Amcl:
         mb = self.params.laser_max_beams
         prepared = [(s, beam_endpoints(s, mb)) for s in scans]
         self._prepared = prepared
-        scored = self.model.scan_fit(self.particles, prepared, self.weights, self._beam_skip)
+        # Skip beams only on a converged cloud and not while recovery particles go in.
+        tracking = self.converged and self.random_fraction == 0.0
+        skip = self._beam_skip if self._beam_skip and tracking else None
+        scored = self.model.scan_fit(self.particles, prepared, self.weights, skip)
         if scored.beams == 0:
             return
         self.stats.beams_skipped += scored.skipped
         self.stats.beam_skip_fallbacks += scored.fallback
         self.last_skipped = scored.skipped / scored.beams_all
-        loglik, beams = scored.total, scored.beams
-        fit = np.exp(loglik / beams)
+        loglik = scored.total
+        # The fit that augmented MCL watches counts every beam: beam skipping would hide
+        # a kidnapping (it keeps just the beams that agree with the wrong place).
+        fit = np.exp(scored.total_all / scored.beams_all)
         w_avg = float(self.weights @ fit)
         self.last_fit = w_avg
         a_slow, a_fast = self.params.recovery_alpha_slow, self.params.recovery_alpha_fast
@@ -461,6 +471,19 @@ class Amcl:
             with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
                 self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
         self._uniform = False
+
+    @property
+    def converged(self) -> bool:
+        """At least 95 % of the weight within 0.5 m of the weighted mean, in x and in y.
+
+        Nav2 asks this of every particle; the share lets the odd outlier of the motion
+        noise pass. It gates beam skipping, which would otherwise keep a spread or split
+        cloud from rewarding the particles that explain what the others cannot.
+        """
+        xy = self.particles[:, :2]
+        w = self.weights
+        near = np.abs(xy - w @ xy).max(axis=1) <= CONVERGED_M
+        return float(w @ near) >= CONVERGED_SHARE
 
     @property
     def random_fraction(self) -> float:
