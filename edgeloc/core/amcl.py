@@ -263,8 +263,10 @@ def best_cluster_estimate(
     a short-lived cluster of recovery particles elsewhere does not make the pose jump.
     """
     ij = np.floor(poses[:, :2] * (1.0 / cell))
-    lo = ij.min(axis=0)
-    span = ij.max(axis=0) - lo
+    # Column by column: reductions across the short axis of (N, 2) arrays are slow.
+    ci, cj = ij[:, 0], ij[:, 1]
+    lo = np.array([ci.min(), cj.min()])
+    span = np.array([ci.max(), cj.max()]) - lo
     if span[0] <= 1 and span[1] <= 1:
         single = True  # within 2 x 2 cells every occupied cell touches every other
     elif span[0] <= 2 and span[1] <= 2:
@@ -480,10 +482,10 @@ class Amcl:
         noise pass. It gates beam skipping, which would otherwise keep a spread or split
         cloud from rewarding the particles that explain what the others cannot.
         """
-        xy = self.particles[:, :2]
-        w = self.weights
-        near = np.abs(xy - w @ xy).max(axis=1) <= CONVERGED_M
-        return float(w @ near) >= CONVERGED_SHARE
+        x, y, w = self.particles[:, 0], self.particles[:, 1], self.weights
+        # Column by column: reductions across the short axis of (N, 2) arrays are slow.
+        off = np.maximum(np.abs(x - w @ x), np.abs(y - w @ y))
+        return float(w @ (off <= CONVERGED_M)) >= CONVERGED_SHARE
 
     @property
     def random_fraction(self) -> float:

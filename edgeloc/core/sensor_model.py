@@ -27,6 +27,8 @@ from edgeloc.core.map import FREE, UNKNOWN, OccupancyMap
 # physically impossible, but a hard zero would let one bad map cell kill the true pose.
 POSE_IN_OBSTACLE_LOG_PENALTY = -10.0
 
+_ZERO = np.float32(0.0)
+
 
 @dataclass(frozen=True, eq=False)
 class RangeScan:
@@ -130,6 +132,8 @@ class LikelihoodField:
         inner = (grid.occupancy == FREE) | (grid.occupancy == UNKNOWN)
         pose[1:-1, 1:-1] = np.where(inner, 0.0, POSE_IN_OBSTACLE_LOG_PENALTY)
         self._pose_table = pose.ravel()
+        self._col_max, self._row_max = np.float32(w + 1), np.float32(h + 1)
+        self._skip_limits: dict[tuple[float, float], np.float32] = {}
         self._grid_from_map = se2_inverse(grid.origin)
         self._rotated = grid.origin[2] != 0.0
 
@@ -200,8 +204,9 @@ class LikelihoodField:
             x[0] = 1.0
             x[1:] = ends.T
             cells = a @ x
-            np.clip(cells[:n], 0.0, w + 1, out=cells[:n])
-            np.clip(cells[n:], 0.0, h + 1, out=cells[n:])
+            # float32 bounds: float64 ones make clip cast the whole array twice.
+            np.clip(cells[:n], _ZERO, self._col_max, out=cells[:n])
+            np.clip(cells[n:], _ZERO, self._row_max, out=cells[n:])
             ij = cells.astype(np.int32)
             flat = ij[n:]
             flat *= w + 2
@@ -232,7 +237,10 @@ class LikelihoodField:
         wn = (weights / weights.sum()).astype(np.float32)
         shares = []
         for rm, ll in beam_lls:
-            limit = np.float32(self.beam_log_likelihood(np.array(skip.distance), rm))
+            limit = self._skip_limits.get((skip.distance, rm))
+            if limit is None:
+                limit = np.float32(self.beam_log_likelihood(np.array(skip.distance), rm))
+                self._skip_limits[skip.distance, rm] = limit
             near = np.greater(ll, limit, out=np.empty_like(ll), casting="unsafe")
             shares.append(wn @ near)
         share = np.concatenate(shares)
