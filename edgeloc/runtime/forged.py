@@ -18,11 +18,9 @@ must stay within the normal landmark noise. Rejections are counted twice: by the
 pipeline (payload, mirror image, plausibility, disagreeing codes) and by the fusion policy
 (its decision counts).
 
-Codes are printed by :func:`printing_renderer`, the simulator's camera renderer with one
-extension: a code may carry any module grid (a URL's QR code, a mirrored print, a 25 x 25
-signed code), where the stock renderer only prints valid 21 x 21 landmark payloads. It
-reaches into the renderer's private sheet layout; a public ``CeilingCode.modules`` in
-:mod:`edgeloc.sim.camera` would replace it (requested).
+Codes are printed by :func:`printing_renderer`: the simulator's camera renderer with each
+case's module grid in ``CeilingCode.modules`` (a URL's QR code, a mirrored print, a 25 x 25
+signed code), where a code's own payload would print as a valid landmark.
 """
 
 from __future__ import annotations
@@ -63,67 +61,14 @@ def printed_modules(text: str, *, mirror: bool = False) -> np.ndarray:
     return dark[:, ::-1].copy() if mirror else dark
 
 
-def _sheet_from_modules(code: Any, modules: np.ndarray) -> Any:
-    """The renderer's code sheet for an explicit module grid (any n x n).
-
-    Same layout as :func:`edgeloc.sim.camera._code_sheet` (quiet zone, pixels per module,
-    transparent border), with the module size taken from the grid: the symbol keeps its
-    printed side ``size_m`` whatever the QR version.
-    """
-    from edgeloc.sim import camera as cam
-
-    n_mod = int(modules.shape[0])
-    q = math.ceil(code.quiet_zone_modules)
-    n = n_mod + 2 * q
-    grid = np.zeros((n, n), bool)
-    grid[q : q + n_mod, q : q + n_mod] = modules
-    p = cam.CODE_PX_PER_MODULE
-    dark = np.kron(grid, np.ones((p, p), bool))
-    refl = np.where(dark, cam.INK_REFLECTANCE, cam.PAPER_REFLECTANCE).astype(np.float32)
-    b = 1
-    image = np.zeros((n * p + 2 * b, n * p + 2 * b, 2), np.float32)
-    image[b:-b, b:-b, 0] = refl
-    image[b:-b, b:-b, 1] = 1.0
-    m = code.size_m / n_mod
-    half = (n_mod / 2.0 + q) * m
-    scale = p / m
-    offset = half * scale + b - 0.5
-    src = np.array([[scale, 0.0, offset], [0.0, scale, offset], [0.0, 0.0, 1.0]])
-    outline = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]])
-    dark_u8 = np.zeros(image.shape[:2], np.uint8)
-    dark_u8[b:-b, b:-b] = dark
-    return cam._CodeSheet(code, image, dark_u8, src, outline.astype(np.float64))
-
-
 def printing_renderer(scene: Any, model: Any, seed: int, grids: Grids) -> Any:
     """A :class:`~edgeloc.sim.camera.CameraRenderer` of ``scene`` that prints ``grids[i]``
     for code ``i`` (any text, mirror-image, signed v2) instead of its payload's QR code."""
-    from edgeloc.sim.camera import CameraRenderer, CeilingScene, _spheres
+    from edgeloc.sim.camera import CameraRenderer, CeilingScene
 
-    class PrintingRenderer(CameraRenderer):
-        def __init__(self) -> None:
-            # The stock sheets refuse non-landmark payloads: build them from a stand-in
-            # payload, then replace the sheets (and their culling spheres) of ``grids``.
-            stand_in = encode_payload(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            codes = [
-                replace(c, payload=stand_in) if i in grids else c for i, c in enumerate(scene.codes)
-            ]
-            super().__init__(
-                CeilingScene(scene.planes, scene.lights, codes, scene.texture_seed, scene.ambient),
-                model,
-                seed,
-            )
-            self.scene = scene
-            for i, grid in grids.items():
-                self._sheets[i] = _sheet_from_modules(scene.codes[i], grid)
-            self._code_spheres = _spheres(
-                [
-                    sh.outline @ sh.code.T_map_landmark[:3, :3].T + sh.code.T_map_landmark[:3, 3]
-                    for sh in self._sheets
-                ]
-            )
-
-    return PrintingRenderer()
+    codes = [replace(c, modules=grids[i]) if i in grids else c for i, c in enumerate(scene.codes)]
+    printed = CeilingScene(scene.planes, scene.lights, codes, scene.texture_seed, scene.ambient)
+    return CameraRenderer(printed, model, seed)
 
 
 # --------------------------------------------------------------------------- cases
