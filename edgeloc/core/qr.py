@@ -642,10 +642,10 @@ class Tracker:
 
     The full frame is decoded as well when a track was lost, every ``full_frame_every``
     frames while codes are tracked (to pick up codes entering the view), and every
-    ``search_every`` frames while nothing is tracked (2: 15 Hz at 30 fps; a code coming
-    into view is picked up one frame later at worst, and the bench's loop shows no
-    landmark passage missed). A code decoded there overrides a followed one in its
-    place. A track is dropped after ``max_misses`` frames without its code.
+    ``search_every`` frames while nothing is tracked (default 1: every frame; on the
+    bench's loop, 2 missed a landmark that decodes in one frame of its passage only). A
+    code decoded there overrides a followed one in its place. A track is dropped after
+    ``max_misses`` frames without its code.
     ``roi_fallback`` (e.g. the paper's threshold) is applied to a track's crop and
     decoded again when the plain crop fails: cheap, since the crop is small, and it
     rescues codes under glare.
@@ -668,7 +668,7 @@ class Tracker:
         roi_fallback: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
         verify_every: int = 10,
         max_grid_errors: int = MAX_GRID_ERRORS,
-        search_every: int = 2,
+        search_every: int = 1,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback

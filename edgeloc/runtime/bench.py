@@ -12,9 +12,9 @@ recorded to a temporary directory with the map; a fresh interpreter then builds 
 ``edgeloc run`` builds (config, map, AMCL with the fusion policy, vision, every driver
 module, supervision, the loop) and runs it on the recording. The simulator's world and
 renderer are never built there; its peak RSS (``VmHWM``) and RSS by stage are reported.
-The loop's CPU share is measured twice in the same run: with the default tracker and
-with the decode-every-frame tracker (:data:`DECODE_EVERY_FRAME`), beside the landmark
-fixes and landmark passages each one made.
+The loop's CPU share is measured with the default tracker and, on the very same camera
+frames, with the decode-every-frame tracker (:data:`DECODE_EVERY_FRAME`), beside the
+landmark fixes, passages and distinct codes each one made.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -121,34 +122,71 @@ def amcl_figures() -> dict[str, float]:
     }
 
 
-def loop_figures(
-    cfg: Any, sim_seconds: float = 60.0, tracker: dict[str, int] | None = None
-) -> dict[str, float]:
+# The session-1 tracker: every tracked code decoded in its crop each frame, the full frame
+# scanned every frame while nothing is tracked.
+DECODE_EVERY_FRAME = {"verify_every": 1, "search_every": 1}
+
+
+@dataclass
+class _FixCount:
+    """Landmark fixes a vision pipeline made on a sequence of frames."""
+
+    fixes: int = 0
+    frames: int = 0
+    passages: int = 0
+    cpu_s: float = 0.0
+    last_fixed: dict[str, int] = field(default_factory=dict)
+
+    def add(self, result: Any, cpu_s: float) -> None:
+        self.cpu_s += cpu_s
+        self.fixes += result.fix is not None
+        self.frames += 1
+        for o in result.observations:  # a passage: fixed again after 3 s (90 frames) without
+            code = o.detection.payload
+            self.passages += self.frames - self.last_fixed.get(code, -(10**9)) > 90
+            self.last_fixed[code] = self.frames
+
+
+def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
     """The loop's own CPU per simulated second (simulator and rendering excluded), with the
     camera rendering every frame at 30 Hz and both lasers at their device rates, and the
-    landmark fixes it made. ``tracker`` overrides QR tracker settings (the baseline)."""
+    landmark fixes it made; beside the same for the decode-every-frame tracker
+    (:data:`DECODE_EVERY_FRAME`) run on the very same frames.
+
+    The baseline pipeline runs inside the loop's vision stage on each frame after ours;
+    its CPU is taken out of the loop's figure and its wall time out of the loop's clock
+    (so it does not make the loop drop frames), and its result goes nowhere.
+    """
+    from edgeloc.runtime.factory import make_vision
     from edgeloc.runtime.simjob import SimOptions, build
 
     run = build(cfg, SimOptions(fusion="gated", camera="always"))
-    vision = run.loop.vision
-    for k, v in (tracker or {}).items():
-        setattr(vision._tracker, k, v)
-    fixes = frames = passages = 0
-    last_fixed: dict[str, int] = {}
-    process = vision.process
+    ours = run.loop.vision
+    base = make_vision(cfg)
+    for k, v in DECODE_EVERY_FRAME.items():
+        setattr(base._tracker, k, v)
+    counts = {"ours": _FixCount(), "base": _FixCount()}
+    hidden_wall = 0.0
 
-    def counted(*args: Any, **kwargs: Any) -> Any:
-        nonlocal fixes, frames, passages
+    def perf() -> float:
+        return time.perf_counter() - hidden_wall
+
+    run.loop.perf = perf
+    run.loop.timer.perf = perf
+    process = ours.process
+
+    def both(*args: Any, **kwargs: Any) -> Any:
+        nonlocal hidden_wall
+        t0 = time.process_time()
         result = process(*args, **kwargs)
-        fixes += result.fix is not None
-        frames += 1
-        for o in result.observations:  # a passage: fixed again after >= 30 frames without
-            code = o.detection.payload
-            passages += frames - last_fixed.get(code, -(10**9)) > 30
-            last_fixed[code] = frames
+        t1, w1 = time.process_time(), time.perf_counter()
+        counts["ours"].add(result, t1 - t0)
+        baseline = base.process(*args, **kwargs)
+        counts["base"].add(baseline, time.process_time() - t1)
+        hidden_wall += time.perf_counter() - w1
         return result
 
-    vision.process = counted
+    ours.process = both
     t0 = time.process_time()
     sim0 = run.clock.sim_cpu_s
     while run.scenario.now < sim_seconds and not run.scenario.route_done:
@@ -156,25 +194,29 @@ def loop_figures(
         run.loop.rate.wait()
     total = time.process_time() - t0
     sim_cpu = run.clock.sim_cpu_s - sim0
-    loop_cpu = total - sim_cpu
     summary = run.loop.summary()
     run.loop.close()
+    now = run.scenario.now
+    o, b = counts["ours"], counts["base"]
+    loop_cpu = total - sim_cpu - b.cpu_s
     return {
-        "loop_cpu_share": loop_cpu / run.scenario.now,
-        "loop_fixes_per_min": 60.0 * fixes / run.scenario.now,
-        "loop_landmark_passages": passages,
-        "loop_sim_seconds": run.scenario.now,
+        "loop_cpu_share": loop_cpu / now,
+        "baseline_loop_cpu_share": (loop_cpu - o.cpu_s + b.cpu_s) / now,
+        "loop_vision_ms_per_frame": 1000.0 * o.cpu_s / max(o.frames, 1),
+        "baseline_loop_vision_ms_per_frame": 1000.0 * b.cpu_s / max(b.frames, 1),
+        "loop_fixes_per_min": 60.0 * o.fixes / now,
+        "baseline_loop_fixes_per_min": 60.0 * b.fixes / now,
+        "loop_landmark_passages": o.passages,
+        "baseline_loop_landmark_passages": b.passages,
+        "loop_codes_fixed": len(o.last_fixed),
+        "baseline_loop_codes_fixed": len(b.last_fixed),
+        "loop_sim_seconds": now,
         "loop_camera_frames": summary["camera_frames"],
         "loop_ticks": summary["ticks"],
         "loop_overruns": summary["overruns"],
-        "sim_cpu_per_sim_s": sim_cpu / run.scenario.now,
+        "sim_cpu_per_sim_s": sim_cpu / now,
         **{f"stage_{k}_mean_ms": v["mean_ms"] for k, v in summary["stages"].items()},
     }
-
-
-# The session-1 tracker: every tracked code decoded in its crop each frame, the full frame
-# scanned every frame while nothing is tracked.
-DECODE_EVERY_FRAME = {"verify_every": 1, "search_every": 1}
 
 
 _CHILD = r"""
@@ -471,12 +513,7 @@ def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"pinned_cpu": cpu, "atom_slowdown_assumed": ATOM_SLOWDOWN}
     out.update(vision_figures(cfg, clock))
     out.update(amcl_figures())
-    seconds = 20.0 if quick else 60.0
-    out.update(loop_figures(cfg, seconds))
-    base = loop_figures(cfg, seconds, DECODE_EVERY_FRAME)
-    out["baseline_loop_cpu_share"] = base["loop_cpu_share"]
-    out["baseline_loop_fixes_per_min"] = base["loop_fixes_per_min"]
-    out["baseline_loop_landmark_passages"] = base["loop_landmark_passages"]
+    out.update(loop_figures(cfg, 20.0 if quick else 60.0))
     out.update(process_figures(10.0 if quick else 20.0))
     out.update(robot_figures(cfg, 5.0 if quick else 10.0))
     out.update(_driver_figures())
@@ -512,10 +549,14 @@ ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
     ("AMCL update, 500 p, 2x60 beams (ms)", "amcl_update_ms", "", "", "amcl_update_ms"),
     ("whole loop, share of one core", "loop_cpu_share", "decode every frame",
      "baseline_loop_cpu_share", "loop_cpu_share"),
+    ("loop vision per frame (ms)", "loop_vision_ms_per_frame", "decode every frame",
+     "baseline_loop_vision_ms_per_frame", None),
     ("landmark fixes per minute", "loop_fixes_per_min", "decode every frame",
      "baseline_loop_fixes_per_min", None),
     ("landmark passages fixed", "loop_landmark_passages", "decode every frame",
      "baseline_loop_landmark_passages", None),
+    ("distinct codes fixed", "loop_codes_fixed", "decode every frame",
+     "baseline_loop_codes_fixed", None),
     ("peak RSS, robot process (MB)", "robot_hwm_mb", "python+numpy+cv2",
      "baseline_rss_numpy_cv2_mb", "rss_mb"),
     ("peak RSS incl. simulator (MB)", "rss_mb", "python+numpy+cv2", "baseline_rss_numpy_cv2_mb",
