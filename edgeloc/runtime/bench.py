@@ -175,15 +175,22 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
     run.loop.timer.perf = perf
     process = ours.process
 
+    def timed(pipeline: Any, name: str, *args: Any, **kwargs: Any) -> tuple[Any, float]:
+        w0, t0 = time.perf_counter(), time.process_time()
+        result = pipeline(*args, **kwargs)
+        counts[name].add(result, time.process_time() - t0)
+        return result, time.perf_counter() - w0
+
     def both(*args: Any, **kwargs: Any) -> Any:
         nonlocal hidden_wall
-        t0 = time.process_time()
-        result = process(*args, **kwargs)
-        t1, w1 = time.process_time(), time.perf_counter()
-        counts["ours"].add(result, t1 - t0)
-        baseline = base.process(*args, **kwargs)
-        counts["base"].add(baseline, time.process_time() - t1)
-        hidden_wall += time.perf_counter() - w1
+        # alternate which one sees the frame first (the second finds it in the cache)
+        if counts["ours"].frames % 2:
+            _, wall = timed(base.process, "base", *args, **kwargs)
+            result, _ = timed(process, "ours", *args, **kwargs)
+        else:
+            result, _ = timed(process, "ours", *args, **kwargs)
+            _, wall = timed(base.process, "base", *args, **kwargs)
+        hidden_wall += wall
         return result
 
     ours.process = both
