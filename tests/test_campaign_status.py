@@ -103,3 +103,10 @@ def test_a_charged_clock_moves_with_the_injected_delay():
 def test_runqueue_wait_is_a_clock():
     a = campaign.runqueue_wait_s()
     assert 0.0 <= a <= campaign.runqueue_wait_s()
+
+
+def test_unplug_cases_run_long_enough_for_the_device_to_come_back():
+    plan = faults.parse("unplug:sick=every20s/2s")
+    assert campaign.case_duration(plan, 40.0, 20.0) == 20.0 + 2.0 + campaign.REPLUG_RECOVERY_S
+    assert campaign.case_duration(faults.parse("garble:sick=1%"), 40.0, 20.0) == 20.0
+    assert campaign.case_duration(faults.parse("kidnap@10"), 40.0, 20.0) == 40.0

@@ -91,3 +91,11 @@ def test_a_jump_does_not_move_the_estimate():
     assert stack.status()["odometry_jumps"] == 1
     np.testing.assert_allclose(after[:2] - before[:2], [0.03, 0.0], atol=0.005)
     assert after[2] == pytest.approx(before[2], abs=1e-3)
+
+
+def test_a_jump_after_a_gap_extrapolates_the_last_velocity_for_at_most_a_second():
+    guard = OdometryGuard()
+    drive(guard, [(0.05 * k, 0.0, 0.0) for k in range(5)])  # 0.5 m/s until t = 0.4
+    after_gap = guard(1.6, np.array([-7.0, 3.0, 1.0]))  # a restarted controller, 1.2 s later
+    assert guard.jumps == 1
+    np.testing.assert_allclose(after_gap, [0.2 + 0.5 * 1.0, 0.0, 0.0], atol=1e-9)

@@ -196,6 +196,17 @@ def test_camera_work_is_dropped_first_when_over_budget():
     assert len(r.stack.scans) == 1  # lasers and AMCL always run
 
 
+def test_a_first_frame_that_would_overrun_the_tick_waits_but_is_not_starved():
+    # 95 ms frames in a 100 ms tick: the first frame of a tick must be expected to end by
+    # 90 ms, so after one such frame the next tick drops its frame; the expectation decays
+    # (95 -> 76 ms) and the tick after that runs one again.
+    r = rig(camera_frames=1, vision_cost=0.095)
+    for _ in range(6):
+        r.loop.tick()
+        r.clock.advance(0.1)
+    assert r.vision.calls == 3 and r.loop.counters.camera_dropped == 3
+
+
 def test_cheap_frames_all_fit_the_budget():
     r = rig(camera_frames=3, vision_cost=0.015)  # 3 x 15 ms: each next one still fits 60 ms
     r.loop.tick()

@@ -125,6 +125,7 @@ class CaseResult:
     max_lag_ms: float = 0.0  # latest start of a tick after its slot (loop clock)
     lag_bounded: bool = True  # every tick started within one period of its slot
     max_wall_tick_ms: float = 0.0  # the longest tick with the host's CPU contention in it
+    counters: dict[str, Any] = field(default_factory=dict)  # the last record's loop counters
 
     @property
     def paced(self) -> bool:
@@ -313,6 +314,7 @@ def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseRe
         max_lag_ms=round(obs.max_lag_s * 1e3, 1),
         lag_bounded=obs.max_lag_s < obs.period_s,
         max_wall_tick_ms=round(obs.max_wall_tick_s * 1e3, 1),
+        counters=dict(obs.counters),
     )
 
 
@@ -412,13 +414,28 @@ def run_matrix(
             spec,
             world=world,
             options=SimOptions(seed=seed, camera=camera),
-            duration_s=wire_duration_s if plan.needs_wire else duration_s,
+            duration_s=case_duration(plan, duration_s, wire_duration_s),
             bound_m=bound_m,
         )
         results.append(result)
         if progress is not None:
             progress(result)
     return results
+
+
+#: a replugged device needs this long to be back (a SICK's baud scan takes seconds)
+REPLUG_RECOVERY_S = 8.0
+
+
+def case_duration(plan: faultspec.FaultPlan, duration_s: float, wire_duration_s: float) -> float:
+    """How long a case runs: ``wire_duration_s`` on the (real-time) serial wire, but long
+    enough for every unplugging to happen once and the device to come back."""
+    if not plan.needs_wire:
+        return duration_s
+    replug = [
+        f.value[0] + f.value[1] + REPLUG_RECOVERY_S for f in plan.faults if f.name == "unplug"
+    ]
+    return max([wire_duration_s, *replug])
 
 
 def quick_cases() -> list[tuple[str, str]]:

@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 #: kidnapping, or a map that no longer matches). Counted, never acted on here.
 POOR_FIT_SHARE = 0.2
 FIT_AVERAGE_ALPHA = 0.05  # running average over ~20 good updates
+#: a rejected odometry step is replaced by the last velocity over at most this long
+EXTRAPOLATE_MAX_S = 1.0
 #: no scan for this long: odometry alone moves the particles (see the module docstring)
 PREDICT_AFTER_S = 0.5
 #: scans older than this are no evidence for the fusion policy's laser test
@@ -63,9 +65,10 @@ class OdometryGuard:
     """Raw odometry poses in, guarded poses out: implausible steps are taken out.
 
     The guarded pose is ``offset ∘ raw``; a rejected step moves ``offset`` so that the
-    guarded pose advances by the last plausible step instead (scaled to the interval, at
-    most one step: the base keeps roughly its speed across one report), and every later
-    step is the raw one again.
+    guarded pose advances at the last plausible step's velocity instead, over the interval
+    but at most :data:`EXTRAPOLATE_MAX_S` (a jump after a gap in the reports, such as a
+    reconnected controller whose counters restarted: the loop holds the base once the
+    odometry has been silent that long), and every later step is the raw one again.
     """
 
     def __init__(self, check: OdometryCheck | None = None) -> None:
@@ -101,7 +104,8 @@ class OdometryGuard:
             else:
                 self.jumps += 1
                 self.last_jump = step
-                scale = min(1.0, dt / self._step_dt) if self._step_dt > 0 else 0.0
+                moving = min(dt, EXTRAPOLATE_MAX_S)
+                scale = moving / self._step_dt if self._step_dt > 0 else 0.0
                 guarded = se2_compose(self._guarded, self._step * scale)
                 self.offset = se2_compose(guarded, se2_inverse(raw))
                 log.warning(

@@ -45,6 +45,10 @@ log = logging.getLogger(__name__)
 #: (measured in the default world: clean frames never go below 0.71, 60 % blanked
 #: depth tiles never above 0.55)
 DEPTH_HOLE_COVERAGE = 0.6
+#: a tick's first camera frame must be expected to end within this share of the period
+FINISH_SHARE = 0.9
+#: a tick whose first frame is dropped for its expected cost lowers it by this factor
+COST_DECAY = 0.8
 
 
 class Stack(Protocol):
@@ -147,6 +151,7 @@ class Loop:
         self.last_decision: str | None = None
         self._held = False
         self._next_camera = -math.inf
+        self._vision_cost = 0.0  # expected cost of the next frame (the last frame's)
         self._watchdog_due = -math.inf
         self.record: dict[str, Any] = {}
 
@@ -202,18 +207,26 @@ class Loop:
         min_gap = 1.0 / self.params.camera_max_hz if self.params.camera_max_hz > 0 else math.inf
         processed = 0
         for frame in frames:
-            # The first frame of a tick runs if the tick is within budget; each further one
-            # only if the last frame's cost still fits (a slow vision stage must not push
-            # the tick past its period). The stats are read here, after the previous frame's
-            # stage has closed and recorded its cost.
-            vision = self.timer.stages.get("vision")
-            expected = vision.last_s if vision is not None and processed else 0.0
-            if frame.t < self._next_camera - 1e-9 or self.perf() - started + expected > budget:
+            # A frame starts only while the tick is within its camera budget, and only if,
+            # by the expected cost of a frame (the last one's), it ends in time: a further
+            # frame of the tick within the budget, the first within FINISH_SHARE of the
+            # period (a slow vision stage must not push the tick past its period). When
+            # the first frame is dropped for its cost, the expectation decays, so one slow
+            # frame does not starve the camera for good.
+            if frame.t < self._next_camera - 1e-9:
                 self.counters.camera_dropped += 1
+                continue
+            elapsed = self.perf() - started
+            end_by = budget if processed else max(budget, FINISH_SHARE * self.period)
+            if elapsed > budget or elapsed + self._vision_cost > end_by:
+                self.counters.camera_dropped += 1
+                if not processed:
+                    self._vision_cost *= COST_DECAY
                 continue
             self._next_camera = frame.t + min_gap
             self.counters.camera_frames += 1
             processed += 1
+            before = self.perf()
             with self._stage("vision"):
                 try:
                     result = self.vision.process(
@@ -223,6 +236,8 @@ class Loop:
                     self.counters.vision_errors += 1
                     log.warning("vision: frame at %.2f s skipped: %s", frame.t, exc)
                     continue
+                finally:
+                    self._vision_cost = self.perf() - before
             self.counters.count_vision(result)
             with self._stage("fusion"):
                 decision = self.stack.on_vision(frame.t, result)
