@@ -262,17 +262,18 @@ def best_cluster_estimate(
     it stays the answer while its mass is at least ``keep_ratio`` of the heaviest one's:
     a short-lived cluster of recovery particles elsewhere does not make the pose jump.
     """
-    ij = np.floor(poses[:, :2] * (1.0 / cell))
-    # Column by column: reductions across the short axis of (N, 2) arrays are slow.
-    ci, cj = ij[:, 0], ij[:, 1]
-    lo = np.array([ci.min(), cj.min()])
-    span = np.array([ci.max(), cj.max()]) - lo
+    # Cell bounds from the coordinate bounds (floor is monotonic), column by column:
+    # reductions across the short axis of (N, 2) arrays are slow.
+    inv = 1.0 / cell
+    x, y = poses[:, 0], poses[:, 1]
+    lo = np.floor(np.array([x.min(), y.min()]) * inv)
+    span = np.floor(np.array([x.max(), y.max()]) * inv) - lo
     if span[0] <= 1 and span[1] <= 1:
         single = True  # within 2 x 2 cells every occupied cell touches every other
     elif span[0] <= 2 and span[1] <= 2:
         # Within 3 x 3 cells: one cluster if the middle cell is occupied (all touch it).
         mid = lo + (span == 2)
-        single = bool(np.any((ij[:, 0] == mid[0]) & (ij[:, 1] == mid[1])))
+        single = bool(np.any((np.floor(x * inv) == mid[0]) & (np.floor(y * inv) == mid[1])))
     else:
         single = False
     if single:

@@ -28,6 +28,7 @@ from edgeloc.core.map import FREE, UNKNOWN, OccupancyMap
 POSE_IN_OBSTACLE_LOG_PENALTY = -10.0
 
 _ZERO = np.float32(0.0)
+SKIP_SAMPLE = 250  # particles that estimate the beam-skipping shares
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,9 +235,14 @@ class LikelihoodField:
     ) -> ScanFit:
         # A beam ends within skip.distance of an obstacle exactly when its tabulated
         # log-likelihood beats that of skip.distance (the table falls with the distance).
-        wn = (weights / weights.sum()).astype(np.float32)
+        # The shares are estimated from at most SKIP_SAMPLE particles, evenly strided
+        # (resampled sets are ordered by parent, so a stride samples the whole cloud).
+        stride = max(1, len(weights) // SKIP_SAMPLE)
+        ws = weights[::stride]
+        wn = (ws / ws.sum()).astype(np.float32)
         shares = []
-        for rm, ll in beam_lls:
+        for rm, full in beam_lls:
+            ll = full[::stride]
             limit = self._skip_limits.get((skip.distance, rm))
             if limit is None:
                 limit = np.float32(self.beam_log_likelihood(np.array(skip.distance), rm))
