@@ -134,3 +134,19 @@ def test_a_lost_track_is_searched_for_at_once(drift):
     tr = qr.Tracker(search_every=3, full_frame_every=100)
     tr.update(drift[0])
     assert tr.update(np.full_like(drift[0], 128)) == [] and tr.searched
+
+
+def test_two_prints_of_one_payload_keep_their_own_tracks():
+    def pair(k: int) -> np.ndarray:
+        codes = [
+            PlacedCode(A, camera_pose_looking_up(1.85, yaw=0.4, offset_xy=(x + 0.01 * k, 0.0)))
+            for x in (-0.3, 0.25)
+        ]
+        return cv2.cvtColor(render(codes, seed=k).rgb, cv2.COLOR_RGB2GRAY)
+
+    tr = qr.Tracker(full_frame_every=100)
+    for k in range(5):
+        dets = tr.update(pair(k))
+        xs = sorted(float(d.corners[:, 0].mean()) for d in dets)
+        assert [d.payload for d in dets] == [A, A] and xs[1] - xs[0] > 100, xs
+    assert tr.roi_followed >= 4  # both followed, each on its own print

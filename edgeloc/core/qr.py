@@ -609,7 +609,7 @@ _NEVER = 1 << 30  # frames since a full-frame scan, before the first one
 MIN_GRID_COMPARED = 0.6
 
 
-@dataclass
+@dataclass(eq=False)
 class _Track:
     payload: str
     corners: NDArray[np.float64]
@@ -719,7 +719,10 @@ class Tracker:
             followed = self._follow(crop, t, predicted - offset)
             if followed is not None:
                 self.roi_followed += 1
-                found.append(_Found(_shifted(followed, offset), None, False))
+                followed = _shifted(followed, offset)
+                # two prints of one payload: never report the same one twice
+                if not _seen([f.detection for f in found], t.payload, followed.corners):
+                    found.append(_Found(followed, None, False))
                 continue
             raw = self._decode(crop)
             if not raw and self.roi_fallback is not None:
@@ -800,10 +803,10 @@ class Tracker:
         self._update_tracks([_Found(d, None, True) for d in dets if not d.followed])
 
     def _update_tracks(self, found: list[_Found]) -> None:
-        old = {t.payload: t for t in self._tracks}
+        old = list(self._tracks)
         kept: list[_Track] = []
         for f in found:
-            d, prev = f.detection, old.pop(f.detection.payload, None)
+            d, prev = f.detection, _nearest_track(old, f.detection)
             velocity = np.zeros((4, 2))
             if prev is not None and prev.misses == 0:
                 velocity = d.corners - prev.corners
@@ -814,12 +817,29 @@ class Tracker:
             track = _Track(d.payload, d.corners.copy(), d.mirrored, d.modules, template, velocity)
             track.since_decode = since
             kept.append(track)
-        for t in old.values():
+        for t in old:
             if t.misses + 1 <= self.max_misses:
                 t.misses += 1
                 t.velocity = np.zeros((4, 2))
                 kept.append(t)
         self._tracks = kept
+
+
+def _nearest_track(tracks: list[_Track], d: Detection) -> _Track | None:
+    """Take from ``tracks`` the one with ``d``'s payload nearest to it (within one side),
+    so two prints of one payload each keep their own track."""
+    best, best_dist = None, math.inf
+    centre = d.corners.mean(axis=0)
+    for t in tracks:
+        if t.payload != d.payload:
+            continue
+        dist = float(np.abs(t.corners.mean(axis=0) + t.velocity.mean(axis=0) - centre).max())
+        if dist < best_dist:
+            best, best_dist = t, dist
+    if best is None or best_dist > max(d.side_px, 1.0):
+        return None
+    tracks.remove(best)
+    return best
 
 
 def _covers(d: Detection, corners: NDArray[np.float64]) -> bool:
