@@ -103,6 +103,37 @@ def test_gated_fuses_a_consistent_fix_between_the_two():
     assert fusion.counts["fuse"] == 1
 
 
+def _uncertain(seed: int = 3) -> tuple[Amcl, list]:
+    """AMCL just (re)started at the true pose, unsure by 15 cm: a fix 30 cm off passes the
+    Mahalanobis gate."""
+    grid = office()
+    amcl = Amcl(
+        grid, AmclParams(min_particles=2000, max_particles=2000), np.random.default_rng(seed)
+    )
+    amcl.reset(TRUTH, np.diag([0.15**2, 0.15**2, 0.05**2]))
+    return amcl, [scan_at(grid, TRUTH)]
+
+
+def test_gated_rejects_a_consistent_fix_the_laser_contradicts():
+    amcl, scans = _uncertain()
+    before = amcl.estimate.pose.copy()
+    fusion = _fusion("gated")
+    rogue = before + np.array([0.3, 0.0, 0.0])  # a forged code claiming a pose 30 cm off
+    decision = fusion.apply(amcl, _fix(rogue), TRUTH, scans)
+    assert decision.mahalanobis2 <= FusionParams().gate_chi2  # the gate alone would fuse it
+    assert decision.action == "reject"
+    assert decision.reason.startswith("consistent, but the laser fits worse at the fix (")
+    assert amcl.estimate.pose == pytest.approx(before)
+    assert fusion.counts["reject: consistent, but the laser fits worse at the fix"] == 1
+
+
+def test_gated_still_fuses_a_genuine_fix_with_the_laser_test():
+    amcl, scans = _uncertain()
+    fusion = _fusion("gated")
+    decision = fusion.apply(amcl, _fix(TRUTH + np.array([0.03, -0.02, 0.0])), TRUTH, scans)
+    assert decision.action == "fuse"
+
+
 def test_gated_rejects_a_lone_far_fix_and_counts_it():
     amcl, scans = _tracked()
     fusion = _fusion("gated")

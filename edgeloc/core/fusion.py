@@ -17,8 +17,10 @@ the Kalman filter (:mod:`edgeloc.core.kalman`), then applies the configured poli
     * Consistent (d² ≤ ``gate_chi2``): if AMCL is already more certain than the fix (its
       position variance is the smaller), the fix only confirms it and changes nothing —
       a code's placement error is the same at every frame, so fusing fix after fix would
-      pull a good estimate towards that error (what made the paper's AMCL+QR worse).
-      Otherwise the fix is one more measurement: each particle's weight is multiplied by
+      pull a good estimate towards that error (what made the paper's AMCL+QR worse). If
+      the laser fits worse at the fix than at AMCL's pose by ``fuse_veto_margin``, the fix
+      is rejected (a forged code 30 cm off passes the gate while AMCL is unsure along a
+      corridor). Otherwise the fix is one more measurement: each particle's weight is multiplied by
       the fix's Gaussian likelihood there; if that leaves too few effective particles, a
       share is re-drawn from the fused Gaussian (information-weighted mean of the two).
       The estimate then lies between AMCL and the fix as their covariances say, so it is
@@ -104,6 +106,13 @@ class FusionParams:
         "by more than this: a forged or moved code agrees with itself frame after frame",
         minimum=0.0,
     )
+    fuse_veto_margin: float = key(
+        0.1,
+        "a consistent fix is not fused when the laser fits worse at it than at AMCL's pose by "
+        "more than this (mean log-likelihood per beam): a code 30 cm off passes the gate "
+        "while AMCL is unsure along a corridor, but puts the walls in the wrong places",
+        minimum=0.0,
+    )
     min_effective_share: float = key(
         0.1,
         "after fusing, redraw particles from the fused Gaussian when fewer than this share "
@@ -181,15 +190,24 @@ class LandmarkFusion:
         self._last_odom: Array | None = None
 
     def _decide(
-        self, t: float, action: str, reason: str, d2: float, fix: Array, amcl: Array
+        self,
+        t: float,
+        action: str,
+        reason: str,
+        d2: float,
+        fix: Array,
+        amcl: Array,
+        detail: str = "",
     ) -> FusionDecision:
-        decision = FusionDecision(t, action, reason, d2, fix, amcl)
+        # Counted by reason without its figures, so the counter stays bounded for months.
+        full = f"{reason} ({detail})" if detail else reason
+        decision = FusionDecision(t, action, full, d2, fix, amcl)
         self.counts[action] += 1
         self.counts[f"{action}: {reason}"] += 1
         self.decisions.append(decision)
         log.debug(
             "t=%.2f %s (%s) d2=%.1f fix=(%.2f, %.2f, %.1f°) amcl=(%.2f, %.2f, %.1f°)",
-            t, action, reason, d2, fix[0], fix[1], math.degrees(fix[2]),
+            t, action, full, d2, fix[0], fix[1], math.degrees(fix[2]),
             amcl[0], amcl[1], math.degrees(amcl[2]),
         )  # fmt: skip
         return decision
@@ -231,6 +249,11 @@ class LandmarkFusion:
                 return self._decide(
                     fix.t, "confirm", "consistent, AMCL already more certain", d2, z, current
                 )
+            fit = amcl.fit(np.stack([z, current]), scans) if scans else None
+            if fit is not None and fit[0] < fit[1] - self.params.fuse_veto_margin:
+                reason = "consistent, but the laser fits worse at the fix"
+                detail = f"{fit[0]:.2f} vs {fit[1]:.2f}"
+                return self._decide(fix.t, "reject", reason, d2, z, current, detail)
             self._fuse(amcl, current, est.covariance, z, r)
             return self._decide(fix.t, "fuse", "consistent", d2, z, current)
         reason = self._reset_evidence(amcl, fix, z, current, scans)
@@ -288,5 +311,5 @@ class LandmarkFusion:
         if len(pending) >= p.reset_consecutive:
             return f"{len(pending)} consecutive fixes agree"
         if fit is not None and fit[0] > fit[1] + p.reset_fit_margin:
-            return f"laser fits better at the fix ({fit[0]:.2f} vs {fit[1]:.2f})"
+            return "laser fits better at the fix"
         return None
