@@ -181,7 +181,8 @@ def test_odometry_jump_and_overloaded_vision(cfg, world):
     r = _case(cfg, world, "odom_jump@4,cpu:vision=30ms,cpu:amcl=5ms")
     assert r.survived and r.bounded and r.final_error_m < 0.2
     assert r.held_when_stale
-    # the jump leaves no trace in the status (reported defect): evidence is all-or-nothing
+    # The jump shows only as odometry_jumps in the records; an empty observation holds
+    # none, so it leaves no evidence here: evidence is all-or-nothing.
     jump = faults.parse("odom_jump@4").faults[0]
     cpu = faults.parse("cpu:vision=30ms").faults[0]
     obs = campaign.Observation(0.1, 0.0)

@@ -401,6 +401,7 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     from edgeloc.runtime.loop import Loop
     from edgeloc.runtime.messages import FrameSample
     from edgeloc.runtime.replay import load_map
+    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
 
     stages["imports"] = _status_kb("VmRSS") / 1024
@@ -413,7 +414,13 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     stages["map"] = _status_kb("VmRSS") / 1024
     fusion = make_fusion(cfg, None, rng)  # the Kalman filter: filterpy, which loads scipy
     stages["fusion"] = _status_kb("VmRSS") / 1024
-    stack = LocalizationStack(grid, cfg.get(AmclParams), rng, fusion=fusion)
+    stack = LocalizationStack(
+        grid,
+        cfg.get(AmclParams),
+        rng,
+        fusion=fusion,
+        odometry_check=cfg.get(OdometryCheck),
+    )
     stack.set_pose(inputs["start"])
     stages["amcl"] = _status_kb("VmRSS") / 1024
     stages["hwm_before_run"] = _status_kb("VmHWM") / 1024

@@ -41,15 +41,21 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
     from edgeloc.runtime.outputs import ZenohSink, parse_target
     from edgeloc.runtime.pose_store import PoseStore
     from edgeloc.runtime.replay import load_map
+    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
-    from edgeloc.sim.emulators.urlhandler import register_url_handlers
 
-    register_url_handlers()  # so lms200://, urg04lx://, rflex:// ports reach the emulators
+    _register_emulator_ports(cfg)
     grid = load_map(cfg.map.yaml)
     map_id = _map_identity(cfg.map.yaml)
     rng = np.random.default_rng(cfg.loop.seed)
     fusion = make_fusion(cfg, None, rng)
-    stack = LocalizationStack(grid, cfg.get(AmclParams), rng, fusion=fusion)
+    stack = LocalizationStack(
+        grid,
+        cfg.get(AmclParams),
+        rng,
+        fusion=fusion,
+        odometry_check=cfg.get(OdometryCheck),
+    )
     store = PoseStore(
         state_directory(cfg),
         map_id,
@@ -90,6 +96,23 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
         notifier=notifier,
         store=store,
     )
+
+
+EMULATOR_SCHEMES = ("lms200://", "urg04lx://", "rflex://")
+
+
+def _register_emulator_ports(cfg: Config) -> None:
+    """Ports such as ``lms200://`` reach the emulators; a robot with real ports does not
+    import them (their import costs start-up time and memory)."""
+    ports = [
+        section.port
+        for section in (cfg.sick, cfg.hokuyo, cfg.base)
+        if section.enabled and section.port.startswith(EMULATOR_SCHEMES)
+    ]
+    if ports:
+        from edgeloc.sim.emulators.urlhandler import register_url_handlers
+
+        register_url_handlers()
 
 
 def _map_identity(yaml_path: str) -> str:

@@ -209,6 +209,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     )
     from edgeloc.runtime.localizer import LocalizationStack
     from edgeloc.runtime.loop import Loop
+    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.settings.runtime import LoopSettings
     from edgeloc.runtime.sim_devices import ScenarioClock, SimBase, SimCamera, SimLaser
     from edgeloc.runtime.supervisor import Supervised
@@ -244,7 +245,13 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     loop_params: LoopSettings = cfg.get(LoopSettings)
     rng = np.random.default_rng([loop_params.seed, sim_params.seed])
     fusion = make_fusion(cfg, options.fusion, rng)
-    stack = LocalizationStack(occupancy, cfg.get(AmclParams), rng, fusion=fusion)
+    stack = LocalizationStack(
+        occupancy,
+        cfg.get(AmclParams),
+        rng,
+        fusion=fusion,
+        odometry_check=cfg.get(OdometryCheck),
+    )
     stack.set_pose(scenario.true_pose)  # the operator's initial pose, as in the paper
     scenario.follow_route(options.laps, steer_by=lambda: stack.pose()[0])
     camera = SimCamera(scenario, options.camera_hz, options.camera) if fusion is not None else None

@@ -26,42 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from edgeloc.core.geometry import se2_between, se2_compose, wrap_angle
-from edgeloc.schema import key, section
+from edgeloc.sim.params import OdometryParams
 
 # below this translation (m) a report is a pure rotation: rot1 is undefined, use 0 (as AMCL)
 _MIN_TRANS = 1e-4
-
-
-@section("sim_odometry", "Error model of the simulated wheel odometry (per 0.1 s report)")
-@dataclass(frozen=True)
-class OdometryParams:
-    alpha1: float = key(0.02, "rotation noise from rotation (variance per rad^2)", minimum=0.0)
-    alpha2: float = key(0.002, "rotation noise from translation (rad^2 per m^2)", minimum=0.0)
-    alpha3: float = key(0.01, "translation noise from translation (per m^2)", minimum=0.0)
-    alpha4: float = key(0.002, "translation noise from rotation (m^2 per rad^2)", minimum=0.0)
-    scale_error: float = key(
-        0.015, "systematic distance scale error (0.015 = reports 1.5 % too far)", minimum=-0.5,
-        maximum=0.5,
-    )  # fmt: skip
-    rotation_scale_error: float = key(
-        0.015, "systematic turn scale error (skid steer over-reports turns)", minimum=-0.5,
-        maximum=0.5,
-    )  # fmt: skip
-    heading_drift: float = key(
-        0.1, "systematic heading drift per metre driven (+ = to the left)", unit="deg/m"
-    )
-    slip_rate: float = key(0.02, "wheel-slip events per metre driven", unit="1/m", minimum=0.0)
-    slip_distance: float = key(
-        0.05, "std of the phantom travel of one slip (half-normal, forward)", unit="m",
-        minimum=0.0,
-    )  # fmt: skip
-    slip_turn: float = key(2.0, "std of the phantom turn of one slip", unit="deg", minimum=0.0)
-    period: float = key(0.1, "odometry report period", unit="s", minimum=0.001, maximum=1.0)
-
-    @classmethod
-    def exact(cls) -> OdometryParams:
-        """No error at all (odometry = truth)."""
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)

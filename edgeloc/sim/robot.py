@@ -16,41 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edgeloc.core.geometry import se3_from_xyz_rpy, wrap_angle
-from edgeloc.schema import Invalid, key, section
-
-
-@section("sim_base", "Simulated ATRV-JR-like skid-steer base and its waypoint follower")
-@dataclass(frozen=True)
-class BaseParams:
-    max_speed: float = key(0.6, "top translational speed", unit="m/s", minimum=0.01, maximum=3)
-    max_accel: float = key(0.5, "translational acceleration limit", unit="m/s^2", minimum=0.01)
-    max_turn_rate: float = key(50.0, "top rotational speed", unit="deg/s", minimum=1.0)
-    max_turn_accel: float = key(120.0, "rotational acceleration limit", unit="deg/s^2", minimum=1)
-    arrive_tolerance: float = key(
-        0.05, "a stop counts as reached within this distance", unit="m", minimum=0.005
-    )
-    pass_tolerance: float = key(
-        0.25, "a via point counts as passed within this distance", unit="m", minimum=0.01
-    )
-    turn_in_place: float = key(
-        30.0, "heading errors above this make the robot turn on the spot first", unit="deg"
-    )
-    heading_gain: float = key(2.0, "rotation command per rad of heading error", unit="1/s")
-    creep_speed: float = key(
-        0.04, "slowest speed while closing in on a stop", unit="m/s", minimum=0.001
-    )
-
-    def check(self) -> None:
-        if self.creep_speed >= self.max_speed:
-            raise Invalid("creep_speed", "must be below max_speed")
-
-    @property
-    def max_turn_rate_rad(self) -> float:
-        return math.radians(self.max_turn_rate)
-
-    @property
-    def max_turn_accel_rad(self) -> float:
-        return math.radians(self.max_turn_accel)
+from edgeloc.sim.params import BaseParams
 
 
 @dataclass(frozen=True)

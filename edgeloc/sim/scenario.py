@@ -27,10 +27,10 @@ import numpy as np
 
 from edgeloc.core.geometry import se2_compose, se2_to_se3, se3_apply, se3_inverse, wrap_angle
 from edgeloc.errors import ConfigError
-from edgeloc.schema import key, section
 from edgeloc.sim import lasers as laser_model
 from edgeloc.sim.lasers import LaserScan, LaserSpec
 from edgeloc.sim.odometry import OdometryModel, OdometryParams
+from edgeloc.sim.params import SimParams
 from edgeloc.sim.robot import (
     Arrival,
     BaseParams,
@@ -46,24 +46,6 @@ if TYPE_CHECKING:
 LASERS = ("sick", "urg")
 DEVICES = (*LASERS, "camera", "odometry")
 _STREAM = {"sick": 1, "urg": 2, "odometry": 3, "camera": 4, "source": 5}
-
-
-@section("sim", "Simulated world and run (edgeloc sim, the simulated devices, the experiment)")
-@dataclass(frozen=True)
-class SimParams:
-    world: str = key("default", "built-in world name or path to a world TOML (docs/world.md)")
-    changed: bool = key(False, "switch on the world's 'changed' variant (rearranged furniture)")
-    seed: int = key(0, "seed of every random source of the simulation", minimum=0)
-    step: float = key(0.02, "simulation time step", unit="s", minimum=0.001, maximum=0.1)
-    sick_resolution: float = key(
-        0.5, "SICK LMS200 angular step (180 deg variant)", unit="deg", choices=(0.5, 1.0)
-    )
-    sick_baud: int = key(
-        38400, "SICK serial rate; limits the scan rate", choices=(9600, 19200, 38400, 500000)
-    )
-    laser_dropout: float = key(
-        0.002, "probability that a beam loses its echo", minimum=0.0, maximum=1.0
-    )
 
 
 # --------------------------------------------------------------------------- outputs

@@ -1,13 +1,11 @@
 """[sim], [sim_base], [sim_odometry]: the simulator's run, robot base and odometry errors.
 
-Declared next to the code that uses them in :mod:`edgeloc.sim`; re-exported here so the
-config loader finds them.
+Declared in :mod:`edgeloc.sim.params` (no simulator imports, so a robot process's config
+loader stays light); re-exported here so the config loader finds them.
 """
 
 from __future__ import annotations
 
-from edgeloc.sim.odometry import OdometryParams
-from edgeloc.sim.robot import BaseParams
-from edgeloc.sim.scenario import SimParams
+from edgeloc.sim.params import BaseParams, OdometryParams, SimParams
 
 SECTIONS = (SimParams, BaseParams, OdometryParams)
