@@ -444,8 +444,9 @@ class Amcl:
         prepared = [(s, beam_endpoints(s, mb)) for s in scans]
         self._prepared = prepared
         # Skip beams only on a converged cloud and not while recovery particles go in.
-        tracking = self.converged and self.random_fraction == 0.0
-        skip = self._beam_skip if self._beam_skip and tracking else None
+        skip = self._beam_skip
+        if skip is not None and not (self.converged and self.random_fraction == 0.0):
+            skip = None
         scored = self.model.scan_fit(self.particles, prepared, self.weights, skip)
         if scored.beams == 0:
             return
