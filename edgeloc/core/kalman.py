@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,14 +58,23 @@ class FixFilter:
     """The (x, y, yaw) Kalman filter (see the module docstring)."""
 
     def __init__(self, params: KalmanParams) -> None:
-        from filterpy.kalman import KalmanFilter
-
         self.params = params
-        self.kf = KalmanFilter(dim_x=3, dim_z=3)
-        self.kf.F = np.eye(3)
-        self.kf.H = np.eye(3)
+        self._kf: Any = None
         self.last_t: float | None = None
         self.fixes = 0
+
+    @property
+    def kf(self) -> Any:
+        """filterpy's filter, made at the first fix: importing filterpy loads scipy (about
+        60 MB and 2 s here), which a robot's start-up to its first pose need not wait for."""
+        if self._kf is None:
+            from filterpy.kalman import KalmanFilter
+
+            kf = KalmanFilter(dim_x=3, dim_z=3)
+            kf.F = np.eye(3)
+            kf.H = np.eye(3)
+            self._kf = kf
+        return self._kf
 
     def reset(self) -> None:
         self.last_t = None

@@ -403,6 +403,7 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     from edgeloc.runtime.replay import load_map
     from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
+    from edgeloc.runtime.warmup import FUSION_MODULES, BackgroundImport
 
     stages["imports"] = _status_kb("VmRSS") / 1024
     d = Path(directory)
@@ -412,7 +413,10 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     grid = load_map(d / "map.yaml")
     rng = np.random.default_rng(cfg.loop.seed)
     stages["map"] = _status_kb("VmRSS") / 1024
-    fusion = make_fusion(cfg, None, rng)  # the Kalman filter: filterpy, which loads scipy
+    # as `edgeloc run`: the Kalman filter's filterpy (which loads scipy) is imported on a
+    # worker thread while the loop runs; fixes wait for it
+    warm = BackgroundImport(FUSION_MODULES).start()
+    fusion = make_fusion(cfg, None, rng, ready=warm.ready)
     stages["fusion"] = _status_kb("VmRSS") / 1024
     stack = LocalizationStack(
         grid,
@@ -474,6 +478,9 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
         loop.tick()
         loop.rate.wait()
     cpu = time.process_time() - cpu0
+    # the peak must include the Kalman filter's modules, however fast the run was
+    warm.wait(120.0)
+    stages["warm_imports"] = _status_kb("VmRSS") / 1024
     summary = loop.summary()
     loop.close()
     frames_file.close()
@@ -485,6 +492,8 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
         "robot_first_pose_s": first_pose_s,
         "robot_loop_cpu_share": cpu / max(clock.now(), 1e-9),
         "robot_camera_frames": summary["camera_frames"],
+        "robot_fixes_deferred": fusion.deferred if fusion is not None else 0,
+        "robot_fusion_ready": warm.ready(),
         # the config loader's [sim] sections import these (parameter classes, no world)
         "robot_sim_modules": sorted(m for m in sys.modules if m.startswith("edgeloc.sim")),
         "robot_modules": len(sys.modules),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -62,8 +63,14 @@ def make_vision(cfg: Config, mode: str | None = None) -> Any:
     )
 
 
-def make_fusion(cfg: Config, policy: str | None, rng: np.random.Generator) -> Any:
-    """The landmark fusion policy, or None for ``off`` (AMCL alone)."""
+def make_fusion(
+    cfg: Config,
+    policy: str | None,
+    rng: np.random.Generator,
+    ready: Callable[[], bool] | None = None,
+) -> Any:
+    """The landmark fusion policy, or None for ``off`` (AMCL alone); fixes are deferred
+    while ``ready()`` is False (the Kalman filter's import, :mod:`edgeloc.runtime.warmup`)."""
     from edgeloc.runtime.fusion_adapter import make_policy
 
-    return make_policy(cfg, policy, rng)
+    return make_policy(cfg, policy, rng, ready)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -16,15 +17,21 @@ from edgeloc.runtime.config import Config
 class FusionPolicyAdapter:
     """Turns the vision pipeline's fused ``RobotFix`` into a fusion ``LandmarkFix``."""
 
-    def __init__(self, fusion: LandmarkFusion) -> None:
+    def __init__(self, fusion: LandmarkFusion, ready: Callable[[], bool] | None = None) -> None:
         self.fusion = fusion
         self.last = None
+        # False while the Kalman filter's modules still load (edgeloc.runtime.warmup)
+        self.ready = ready
+        self.deferred = 0
 
     @property
     def policy(self) -> str:
         return self.fusion.params.policy
 
     def apply(self, amcl: Amcl, fix: Any, t: float, odom: np.ndarray, scans: list[Any]) -> str:
+        if self.ready is not None and not self.ready():
+            self.deferred += 1
+            return "defer"
         landmark_fix = LandmarkFix(
             pose=(float(fix.pose[0]), float(fix.pose[1]), float(fix.pose[2])),
             covariance=np.asarray(fix.covariance, dtype=np.float64),
@@ -35,14 +42,23 @@ class FusionPolicyAdapter:
         return self.last.action
 
     def counters(self) -> dict[str, int]:
-        return dict(self.fusion.counts)
+        out = dict(self.fusion.counts)
+        if self.deferred:
+            out["defer"] = self.deferred
+        return out
 
 
-def make_policy(cfg: Config, policy: str | None, rng: np.random.Generator) -> Any:
-    """``None`` for policy ``off`` (AMCL alone, no camera work); else the adapter."""
+def make_policy(
+    cfg: Config,
+    policy: str | None,
+    rng: np.random.Generator,
+    ready: Callable[[], bool] | None = None,
+) -> Any:
+    """``None`` for policy ``off`` (AMCL alone, no camera work); else the adapter.
+    ``ready``: fixes are deferred while it says False (see :mod:`edgeloc.runtime.warmup`)."""
     params: FusionParams = cfg.get(FusionParams)
     if policy is not None:
         params = replace(params, policy=policy)
     if params.policy == "off":
         return None
-    return FusionPolicyAdapter(LandmarkFusion(params, cfg.get(KalmanParams), rng))
+    return FusionPolicyAdapter(LandmarkFusion(params, cfg.get(KalmanParams), rng), ready)

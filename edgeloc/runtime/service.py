@@ -43,12 +43,15 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
     from edgeloc.runtime.replay import load_map
     from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
+    from edgeloc.runtime.warmup import FUSION_MODULES, BackgroundImport
 
     _register_emulator_ports(cfg)
     grid = load_map(cfg.map.yaml)
     map_id = _map_identity(cfg.map.yaml)
     rng = np.random.default_rng(cfg.loop.seed)
-    fusion = make_fusion(cfg, None, rng)
+    # The Kalman filter's filterpy/scipy import must not delay the first pose.
+    warm = BackgroundImport(FUSION_MODULES).start()
+    fusion = make_fusion(cfg, None, rng, ready=warm.ready)
     stack = LocalizationStack(
         grid,
         cfg.get(AmclParams),
