@@ -135,3 +135,15 @@ def test_backwards_driving_is_negative_translation():
     truth = straight_line(10, -0.05)
     inc = decompose(truth)
     assert inc.trans == pytest.approx([-0.05] * 10) and inc.rot1 == pytest.approx([0.0] * 10)
+
+
+def test_sideways_correction_step_costs_no_large_heading_error():
+    # A SLAM-corrected log steps 5 cm sideways in one report: as turn-drive-turn that is
+    # +-90 deg, but the wheels turned nothing, so the heading noise stays small.
+    params = OdometryParams()
+    truth = np.array([[0.0, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    heading = [
+        decompose(corrupt_odometry(truth, params, np.random.default_rng(s))) for s in range(400)
+    ]
+    errors = np.array([float(inc.rot1[0] + inc.rot2[0]) for inc in heading])
+    assert np.degrees(np.abs(errors)).max() < 1.5  # split-driven noise: ~13 deg std

@@ -78,9 +78,15 @@ def corrupt_increments(
     n = inc.trans.size
     r1, t, r2 = inc.rot1, inc.trans, inc.rot2
     a1, a2, a3, a4 = params.alpha1, params.alpha2, params.alpha3, params.alpha4
-    sd_r1 = np.sqrt(a1 * r1**2 + a2 * t**2)
-    sd_t = np.sqrt(a3 * t**2 + a4 * (r1**2 + r2**2))
-    sd_r2 = np.sqrt(a1 * r2**2 + a2 * t**2)
+    # The noise grows with how far the wheels turn, which over one report is the net
+    # heading change, as on an arc (half before, half after the translation). The
+    # turn-drive-turn split itself is no wheel motion: a sideways step of a SLAM-corrected
+    # log decomposes into +-90 deg turns, and noise scaled by those gave 13-22 deg heading
+    # errors from a 5 cm correction.
+    # (Same totals as the split model for straight lines and turns on the spot.)
+    turned = np.abs(wrap_angle(r1 + r2))
+    sd_r1 = sd_r2 = np.sqrt(0.5 * a1 * turned**2 + a2 * t**2)
+    sd_t = np.sqrt(a3 * t**2 + a4 * turned**2)
     noise = rng.standard_normal((3, n))
     drift = math.radians(params.heading_drift) * np.abs(t)
     out_r1 = r1 * (1.0 + params.rotation_scale_error) + sd_r1 * noise[0] + 0.5 * drift
