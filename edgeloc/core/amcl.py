@@ -103,12 +103,11 @@ class AmclParams:
         maximum=100,
     )
     do_beamskip: bool = key(
-        False,
+        True,
         "beam skipping: leave out the beams that too few particles explain, such as those "
         "that hit unmapped obstacles (Nav2 do_beamskip). Simulator's changed world: 13 cm "
-        "mean / 1.1 m max error without, 2-3 cm / 9 cm with; but on Freiburg 079 with 10 "
-        "boxes (seed 2) it held on to a heading one bad odometry step broke and got lost, "
-        "so it is off by default",
+        "mean / 1.1 m max error without, 2-3 cm / 9 cm with; Freiburg 079 (3 seeds, with "
+        "and without 10 boxes): mean 3.4-3.9 -> 3.1-3.3 cm",
     )
     beam_skip_distance: float = key(
         0.2,
