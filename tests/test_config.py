@@ -42,10 +42,10 @@ def test_layers_in_order(tmp_path):
 
 
 def test_env_values_are_toml_literals(tmp_path):
-    env = {"EDGELOC_ROBOT__CAMERA_XYZ": "[0.1, 0.2, 0.8]", "EDGELOC_CAMERA__REGISTERED": "true"}
+    env = {"EDGELOC_ROBOT__CAMERA_XYZ": "[0.1, 0.2, 0.8]", "EDGELOC_OUTPUT__ZENOH": "true"}
     cfg = config.load(environ=env, system_path=None)
     assert cfg.robot.camera_xyz == (0.1, 0.2, 0.8)
-    assert cfg.camera.registered is True
+    assert cfg.output.zenoh is True
 
 
 def test_missing_system_file_is_fine():
@@ -61,7 +61,7 @@ def test_missing_system_file_is_fine():
         ("[log]\nlevel = 'loud'\n", r"log.level: 'loud' is not one of"),
         ("[robot]\ncamera_xyz = [0, 0]\n", r"robot.camera_xyz: expected 3 values, got 2"),
         ("[robot]\ncamera_xyz = 'up'\n", r"robot.camera_xyz: expected a list"),
-        ("[camera]\nregistered = 1\n", r"camera.registered: expected bool, got int"),
+        ("[output]\nzenoh = 1\n", r"output.zenoh: expected bool, got int"),
         ("[camera]\nrgb_intrinsics = [0, 525, 320, 240]\n", r"camera.rgb_intrinsics: focal"),
         ("log = 3\n", r"top-level keys must be \[sections\]"),
         ("[log\n", r"not valid TOML"),

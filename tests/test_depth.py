@@ -13,6 +13,7 @@ from edgeloc.core.depth import (
     paper_corner_points,
     register_to_rgb,
 )
+from edgeloc.drivers.kinect import mm_to_metres
 
 CAM = CameraModel()
 
@@ -29,7 +30,7 @@ def test_lookup_table_conversion_matches_the_model(real_depths):
         np.testing.assert_array_equal(np.isnan(a), raw == RAW_NO_DATA)
         np.testing.assert_allclose(a, b, equal_nan=True)
     mm = np.array([[0, 1500]], dtype=np.uint16)
-    reg = CameraModel(registered=True).depth_metres(mm)
+    reg = CAM.depth_metres(mm_to_metres(mm))  # DEPTH_REGISTERED, as the driver delivers it
     assert np.isnan(reg[0, 0]) and reg[0, 1] == pytest.approx(1.5)
     np.testing.assert_allclose(CAM.depth_metres(np.array([0.0, 2.0])), [np.nan, 2.0])
 

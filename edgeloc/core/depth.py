@@ -106,16 +106,15 @@ class CameraModel:
     """The Kinect's two cameras: RGB and depth (IR) intrinsics, their offset, raw→metres.
 
     ``depth_to_rgb`` is the RGB camera's origin in the depth camera frame (rotation taken
-    as identity), so a point maps as ``p_rgb = p_depth - depth_to_rgb``. With
-    ``registered`` the depth image is already in the RGB pixel grid and in metres-or-raw
-    of the RGB camera, and no re-projection is done.
+    as identity), so a point maps as ``p_rgb = p_depth - depth_to_rgb``. Float depth (in
+    metres) is taken as registered to the RGB image already (the Kinect driver delivers it
+    so, from either of its ``[kinect] depth_format`` modes) and is not re-projected.
     """
 
     rgb: Pinhole = Pinhole(525.0, 525.0, 319.5, 239.5)
     depth: Pinhole = Pinhole(575.8157, 575.8157, 314.5, 235.5)
     depth_to_rgb: tuple[float, float, float] = (0.025, 0.0, 0.0)
     disparity: DisparityModel = DisparityModel()
-    registered: bool = False
 
     @classmethod
     def from_settings(cls, camera: object) -> CameraModel:
@@ -128,26 +127,20 @@ class CameraModel:
                 camera.disparity_model,  # type: ignore[attr-defined]
                 tuple(camera.disparity_coefficients),  # type: ignore[attr-defined]
             ),
-            registered=bool(camera.registered),  # type: ignore[attr-defined]
         )
 
     def depth_metres(self, depth: ArrayLike) -> NDArray[np.float32]:
-        """Delivered depth → metres, NaN = no reading: raw 11-bit (uint16, or millimetres
-        when ``registered``) or already-metric float."""
+        """Delivered depth → metres, NaN = no reading: raw 11-bit (integer) or
+        already-metric float (DEPTH_REGISTERED millimetres: the driver's ``mm_to_metres``)."""
         d = np.asarray(depth)
         if np.issubdtype(d.dtype, np.floating):
             return np.where(d > 0, d, np.nan).astype(np.float32, copy=False)
-        if self.registered:
-            return np.where(d > 0, d.astype(np.float32) * np.float32(0.001), np.nan).astype(
-                np.float32
-            )
         return _metres_table(self.disparity)[np.minimum(d, RAW_NO_DATA)]
 
     def depth_is_registered(self, depth: ArrayLike) -> bool:
-        """Whether ``depth`` is in RGB pixels: raw 11-bit is not (unless ``registered``);
-        float metres are (the Kinect driver registers them by default)."""
-        d = np.asarray(depth)
-        return bool(self.registered or np.issubdtype(d.dtype, np.floating))
+        """Whether ``depth`` is in RGB pixels: raw 11-bit is not; float metres are (the
+        Kinect driver registers them)."""
+        return bool(np.issubdtype(np.asarray(depth).dtype, np.floating))
 
 
 def quantisation_step(model: DisparityModel, metres: float) -> float:

@@ -18,8 +18,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--depth",
         metavar="D.npy",
         help="depth of the same frame: raw 11-bit uint16 in depth-camera pixels (as the Kinect "
-        "sends it; millimetres if [camera] registered = true) or float metres registered to the "
-        "image",
+        "sends it), or float metres registered to the image",
+    )
+    p.add_argument(
+        "--depth-mm",
+        action="store_true",
+        help="the --depth file holds DEPTH_REGISTERED millimetres (uint16, in image pixels)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--key-file", help="site key, to accept signed (v2) codes")
@@ -53,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
             raise EdgelocError(
                 f"{args.depth}: depth is {depth.shape}, the image is {image.shape[:2]}"
             )
+        if args.depth_mm:
+            from edgeloc.drivers.kinect import mm_to_metres
+
+            depth = mm_to_metres(depth.astype(np.uint16, copy=False))
     site_key = None
     if args.key_file:
         from edgeloc.runtime.keys import read_site_key

@@ -54,10 +54,6 @@ class CameraSettings:
         (0.1236, 2842.5, 1.1863),
         "a, b, c of the disparity model (inverse_linear ignores c)",
     )
-    registered: bool = key(
-        False,
-        "depth arrives registered to the RGB image (DEPTH_REGISTERED) instead of raw 11-bit",
-    )
 
     def check(self) -> None:
         for name in ("rgb_intrinsics", "depth_intrinsics"):
