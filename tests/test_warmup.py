@@ -48,3 +48,14 @@ def test_fixes_are_deferred_until_ready_and_counted():
     gate.open = True
     assert policy.apply(amcl, fix, 0.1, truth, [scan_at(grid, truth)]) == "fuse"
     assert policy.counters()["defer"] == 1 and policy.counters()["fuse"] == 1
+
+
+def test_robot_fusion_warms_only_what_the_policy_needs():
+    from edgeloc.runtime.config import Layer, merge
+    from edgeloc.runtime.factory import make_robot_fusion
+
+    fusion, warm = make_robot_fusion(defaults(), np.random.default_rng(0))
+    assert fusion is not None and fusion.policy == "gated"
+    assert warm is not None and fusion.ready == warm.ready and warm.wait(60.0)
+    off = merge([Layer("test", {"fusion": {"policy": "off"}})])
+    assert make_robot_fusion(off, np.random.default_rng(0)) == (None, None)

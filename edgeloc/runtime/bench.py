@@ -381,7 +381,6 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
 
     import numpy as np
 
-    from edgeloc.core.amcl import AmclParams
     from edgeloc.runtime import config
     from edgeloc.runtime.clock import SimClock
 
@@ -396,14 +395,11 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     import edgeloc.drivers.kinect
     import edgeloc.drivers.sick_lms200  # noqa: F401
     from edgeloc.runtime.devices import BaseControl
-    from edgeloc.runtime.factory import make_fusion, make_vision
-    from edgeloc.runtime.localizer import LocalizationStack
+    from edgeloc.runtime.factory import make_localizer, make_robot_fusion, make_vision
     from edgeloc.runtime.loop import Loop
     from edgeloc.runtime.messages import FrameSample
     from edgeloc.runtime.replay import load_map
-    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
-    from edgeloc.runtime.warmup import FUSION_MODULES, BackgroundImport
 
     stages["imports"] = _status_kb("VmRSS") / 1024
     d = Path(directory)
@@ -413,18 +409,10 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
     grid = load_map(d / "map.yaml")
     rng = np.random.default_rng(cfg.loop.seed)
     stages["map"] = _status_kb("VmRSS") / 1024
-    # as `edgeloc run`: the Kalman filter's filterpy (which loads scipy) is imported on a
-    # worker thread while the loop runs; fixes wait for it
-    warm = BackgroundImport(FUSION_MODULES).start()
-    fusion = make_fusion(cfg, None, rng, ready=warm.ready)
+    # as `edgeloc run`: filterpy (which loads scipy) imports on a worker thread
+    fusion, warm = make_robot_fusion(cfg, rng)
     stages["fusion"] = _status_kb("VmRSS") / 1024
-    stack = LocalizationStack(
-        grid,
-        cfg.get(AmclParams),
-        rng,
-        fusion=fusion,
-        odometry_check=cfg.get(OdometryCheck),
-    )
+    stack = make_localizer(cfg, grid, rng, fusion)
     stack.set_pose(inputs["start"])
     stages["amcl"] = _status_kb("VmRSS") / 1024
     stages["hwm_before_run"] = _status_kb("VmHWM") / 1024
@@ -479,7 +467,8 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
         loop.rate.wait()
     cpu = time.process_time() - cpu0
     # the peak must include the Kalman filter's modules, however fast the run was
-    warm.wait(120.0)
+    if warm is not None:
+        warm.wait(120.0)
     stages["warm_imports"] = _status_kb("VmRSS") / 1024
     summary = loop.summary()
     loop.close()
@@ -493,7 +482,7 @@ def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
         "robot_loop_cpu_share": cpu / max(clock.now(), 1e-9),
         "robot_camera_frames": summary["camera_frames"],
         "robot_fixes_deferred": fusion.deferred if fusion is not None else 0,
-        "robot_fusion_ready": warm.ready(),
+        "robot_fusion_ready": warm is not None and warm.ready(),
         # the config loader's [sim] sections import these (parameter classes, no world)
         "robot_sim_modules": sorted(m for m in sys.modules if m.startswith("edgeloc.sim")),
         "robot_modules": len(sys.modules),

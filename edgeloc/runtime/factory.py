@@ -74,3 +74,29 @@ def make_fusion(
     from edgeloc.runtime.fusion_adapter import make_policy
 
     return make_policy(cfg, policy, rng, ready)
+
+
+def make_robot_fusion(cfg: Config, rng: np.random.Generator) -> tuple[Any, Any]:
+    """``(fusion, warm)``: the configured fusion policy for a robot process, whose Kalman
+    filter modules (filterpy loads scipy, ~2 s here) import on a worker thread ``warm``
+    while the loop already runs; fixes wait for them instead of the first pose.
+    ``(None, None)`` for policy ``off``: nothing to import."""
+    from edgeloc.core.fusion import FusionParams
+    from edgeloc.runtime.warmup import FUSION_MODULES, BackgroundImport
+
+    if cfg.get(FusionParams).policy == "off":
+        return None, None
+    warm = BackgroundImport(FUSION_MODULES).start()
+    return make_fusion(cfg, None, rng, ready=warm.ready), warm
+
+
+def make_localizer(cfg: Config, grid: Any, rng: np.random.Generator, fusion: Any = None) -> Any:
+    """The localization stack on ``grid``: AMCL from ``[amcl]``, the odometry check from
+    ``[odometry_check]``, landmark fixes through ``fusion`` (None: AMCL alone)."""
+    from edgeloc.core.amcl import AmclParams
+    from edgeloc.runtime.localizer import LocalizationStack
+    from edgeloc.runtime.settings.odometry_check import OdometryCheck
+
+    return LocalizationStack(
+        grid, cfg.get(AmclParams), rng, fusion=fusion, odometry_check=cfg.get(OdometryCheck)
+    )

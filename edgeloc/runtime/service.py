@@ -33,32 +33,20 @@ def state_directory(cfg: Config) -> Path:
 
 def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
     """Everything ``edgeloc run`` needs, assembled and not yet running."""
-    from edgeloc.core.amcl import AmclParams
     from edgeloc.runtime.devices import BaseControl, openers
-    from edgeloc.runtime.factory import make_fusion, make_vision
-    from edgeloc.runtime.localizer import LocalizationStack
+    from edgeloc.runtime.factory import make_localizer, make_robot_fusion, make_vision
     from edgeloc.runtime.loop import Loop
     from edgeloc.runtime.outputs import ZenohSink, parse_target
     from edgeloc.runtime.pose_store import PoseStore
     from edgeloc.runtime.replay import load_map
-    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.supervisor import Supervised
-    from edgeloc.runtime.warmup import FUSION_MODULES, BackgroundImport
 
     _register_emulator_ports(cfg)
     grid = load_map(cfg.map.yaml)
     map_id = _map_identity(cfg.map.yaml)
     rng = np.random.default_rng(cfg.loop.seed)
-    # The Kalman filter's filterpy/scipy import must not delay the first pose.
-    warm = BackgroundImport(FUSION_MODULES).start()
-    fusion = make_fusion(cfg, None, rng, ready=warm.ready)
-    stack = LocalizationStack(
-        grid,
-        cfg.get(AmclParams),
-        rng,
-        fusion=fusion,
-        odometry_check=cfg.get(OdometryCheck),
-    )
+    fusion, _ = make_robot_fusion(cfg, rng)
+    stack = make_localizer(cfg, grid, rng, fusion)
     store = PoseStore(
         state_directory(cfg),
         map_id,
@@ -107,12 +95,10 @@ EMULATOR_SCHEMES = ("lms200://", "urg04lx://", "rflex://")
 def _register_emulator_ports(cfg: Config) -> None:
     """Ports such as ``lms200://`` reach the emulators; a robot with real ports does not
     import them (their import costs start-up time and memory)."""
-    ports = [
-        section.port
+    if any(
+        section.enabled and section.port.startswith(EMULATOR_SCHEMES)
         for section in (cfg.sick, cfg.hokuyo, cfg.base)
-        if section.enabled and section.port.startswith(EMULATOR_SCHEMES)
-    ]
-    if ports:
+    ):
         from edgeloc.sim.emulators.urlhandler import register_url_handlers
 
         register_url_handlers()

@@ -199,17 +199,15 @@ class SimRun:
 
 def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     """Assemble scenario, devices, localizer, vision and loop from config + options."""
-    from edgeloc.core.amcl import AmclParams
     from edgeloc.core.map import OccupancyMap
     from edgeloc.runtime.factory import (
         make_fusion,
+        make_localizer,
         make_vision,
         sensor_mounts,
         site_key,
     )
-    from edgeloc.runtime.localizer import LocalizationStack
     from edgeloc.runtime.loop import Loop
-    from edgeloc.runtime.settings.odometry_check import OdometryCheck
     from edgeloc.runtime.settings.runtime import LoopSettings
     from edgeloc.runtime.sim_devices import ScenarioClock, SimBase, SimCamera, SimLaser
     from edgeloc.runtime.supervisor import Supervised
@@ -245,13 +243,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     loop_params: LoopSettings = cfg.get(LoopSettings)
     rng = np.random.default_rng([loop_params.seed, sim_params.seed])
     fusion = make_fusion(cfg, options.fusion, rng)
-    stack = LocalizationStack(
-        occupancy,
-        cfg.get(AmclParams),
-        rng,
-        fusion=fusion,
-        odometry_check=cfg.get(OdometryCheck),
-    )
+    stack = make_localizer(cfg, occupancy, rng, fusion)
     stack.set_pose(scenario.true_pose)  # the operator's initial pose, as in the paper
     scenario.follow_route(options.laps, steer_by=lambda: stack.pose()[0])
     camera = SimCamera(scenario, options.camera_hz, options.camera) if fusion is not None else None
