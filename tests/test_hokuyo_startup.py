@@ -189,8 +189,8 @@ def test_emulate_command_usb_flag() -> None:
 # ---------------------------------------------------------------------- start-up retries
 
 
-class _Garbling(UrgEmulator):
-    """Garbles the sum of the first ``times`` replies to ``command`` (a noisy line)."""
+class _FaultyReplies(UrgEmulator):
+    """Spoils the first ``times`` replies to ``command`` (:meth:`_spoil`), counting them."""
 
     def __init__(self, command: str, times: int, **kw: object) -> None:
         super().__init__(**kw)  # type: ignore[arg-type]
@@ -201,11 +201,21 @@ class _Garbling(UrgEmulator):
         if echo.startswith(self.command):
             self.seen += 1
             if self.seen <= self.times:
-                frame = bytearray(encode_reply(echo.encode(), status.encode(), lines))
-                frame[len(echo) + 3] ^= 0x01  # the status line's sum
-                self._send(bytes(frame), now)
+                self._spoil(echo, status, lines, now)
                 return
         super()._reply(echo, status, lines, now)
+
+    def _spoil(self, echo: str, status: str, lines: tuple[bytes, ...], now: float) -> None:
+        raise NotImplementedError
+
+
+class _Garbling(_FaultyReplies):
+    """Garbles the sum of the first ``times`` replies to ``command`` (a noisy line)."""
+
+    def _spoil(self, echo: str, status: str, lines: tuple[bytes, ...], now: float) -> None:
+        frame = bytearray(encode_reply(echo.encode(), status.encode(), lines))
+        frame[len(echo) + 3] ^= 0x01  # the status line's sum
+        self._send(bytes(frame), now)
 
 
 @pytest.mark.parametrize("command", ["VV", "PP", "II", "TM0", "TM1", "TM2", "MD"])
@@ -248,21 +258,11 @@ def test_retries_exhausted_name_device_and_command(command: str) -> None:
     assert emulator.seen == 4
 
 
-class _Refusing(UrgEmulator):
+class _Refusing(_FaultyReplies):
     """Answers the first ``times`` ``command`` requests with status 0B (buffer shortage)."""
 
-    def __init__(self, command: str, times: int, **kw: object) -> None:
-        super().__init__(**kw)  # type: ignore[arg-type]
-        self.command, self.times = command, times
-        self.seen = 0
-
-    def _reply(self, echo: str, status: str, lines: tuple[bytes, ...] = (), now: float = 0.0):
-        if echo.startswith(self.command):
-            self.seen += 1
-            if self.seen <= self.times:
-                super()._reply(echo, "0B", (), now)
-                return
-        super()._reply(echo, status, lines, now)
+    def _spoil(self, echo: str, status: str, lines: tuple[bytes, ...], now: float) -> None:
+        UrgEmulator._reply(self, echo, "0B", (), now)
 
 
 def test_a_refused_command_is_retried_then_reported() -> None:
