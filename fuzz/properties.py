@@ -410,6 +410,37 @@ def check_config_file(data: bytes) -> bool:
     return True
 
 
+# --------------------------------------------------------------------------- bags
+
+
+def check_rosbag(data: bytes) -> bool:
+    """Any file content as an MCAP bag: ``read_bag`` keeps what it could read and names
+    each problem (file, topic or record offset), or raises LogFormatError; nothing else
+    escapes. What it keeps is well formed: float64 ranges, finite angles, integer times
+    in order."""
+    from edgeloc.formats import rosbag
+
+    path = scratch_file("fuzz.mcap", data)
+    try:
+        bag = rosbag.read_bag(path, camera=False)
+    except LogFormatError:
+        return False
+    for records in bag.scans.values():
+        times = [r.log_ns for r in records]
+        require(times == sorted(times) or "rosbag1" not in bag.storage, "scans out of order")
+        for r in records:
+            require(r.ranges.dtype == np.float64 and r.ranges.ndim == 1, f"ranges {r.ranges!r}")
+            require(math.isfinite(r.angle_min) and math.isfinite(r.angle_increment),
+                    f"angles {r.angle_min} {r.angle_increment}")  # fmt: skip
+            require(not np.isinf(r.ranges).any(), "an infinite range kept")
+            require(isinstance(r.log_ns, int) and isinstance(r.stamp_ns, int), "times")
+    for o in bag.odometry:
+        require(len(o.pose) == 3, f"odometry pose {o.pose!r}")
+    for problem in bag.problems:
+        require(str(path) in problem, f"a problem that names no file: {problem!r}")
+    return True
+
+
 # --------------------------------------------------------------------------- maps
 
 

@@ -536,6 +536,27 @@ def test_world_files_raise_only_config_error(data, edit) -> None:
     check("check_world_file", mutate(BOX_WORLD, edit))
 
 
+# ------------------------------------------------------------------------------ bags
+
+ROSBAG_SEEDS = sorted((FUZZ / "corpus" / "rosbag").iterdir()) if importlib.util.find_spec(
+    "rosbags"
+) else []  # fmt: skip
+
+
+@pytest.mark.skipif(not ROSBAG_SEEDS, reason="needs rosbags (the ros2 extra)")
+@MEDIUM
+@given(st.sampled_from(ROSBAG_SEEDS or [FUZZ]), edits, st.integers(0, 1 << 16) | st.none())
+def test_rosbag_mutated_and_cut_bags_keep_what_they_can_and_name_the_rest(seed, edit, cut):
+    data = mutate(seed.read_bytes(), edit)
+    check("check_rosbag", data if cut is None else data[: cut % (len(data) + 1)])
+
+
+@pytest.mark.skipif(not ROSBAG_SEEDS, reason="needs rosbags (the ros2 extra)")
+def test_rosbag_seeds_read_and_a_cut_one_names_its_offset(tmp_path) -> None:
+    results = [check("check_rosbag", p.read_bytes()) for p in ROSBAG_SEEDS]
+    assert results.count(True) == 2  # the whole bag, and the one without its summary
+
+
 # ------------------------------------------------------------------------------ upkeep
 
 

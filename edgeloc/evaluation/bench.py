@@ -740,6 +740,9 @@ def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
     out.update(loop_figures(cfg, 20.0 if quick else 60.0))
     out.update(ros2_figures(cfg, 8.0 if quick else 20.0))
     out.update(view_figures(cfg, 10.0 if quick else 30.0))
+    from edgeloc.evaluation.bench_record import recording_figures
+
+    out.update(recording_figures(cfg, 10.0 if quick else 30.0))
     out.update(process_figures(10.0 if quick else 20.0))
     out.update(robot_figures(cfg, 5.0 if quick else 10.0))
     out.update(_driver_figures())
@@ -786,6 +789,8 @@ ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
      "ros2_added_cpu_pct"),
     ("live view, added CPU (% of one core)", "view_added_cpu_pct", "loop without it (%)",
      "view_baseline_loop_cpu_pct", "view_added_cpu_pct"),
+    ("recording, added CPU (% of one core)", "record_added_cpu_pct", "loop without it (%)",
+     "record_baseline_loop_cpu_pct", None),
     ("peak RSS, robot process (MB)", "robot_hwm_mb", "python+numpy+cv2",
      "baseline_rss_numpy_cv2_mb", "rss_mb"),
     ("peak RSS incl. simulator (MB)", "rss_mb", "python+numpy+cv2", "baseline_rss_numpy_cv2_mb",

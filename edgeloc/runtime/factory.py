@@ -107,4 +107,8 @@ def make_observers(cfg: Config, grid: Any, requests: Any) -> list[Any]:
         from edgeloc.runtime.view.server import live_view
 
         observers.append(live_view(cfg, grid, requests))
+    from edgeloc.runtime.record import RecordSettings, make_recorder
+
+    if cfg.get(RecordSettings).enabled:
+        observers.insert(0, make_recorder(cfg, grid))
     return observers

@@ -1,4 +1,10 @@
-"""edgeloc record kinect DIR --frames N [--sim]: write a fakenect-format Kinect recording."""
+"""edgeloc record: a Kinect recording in fakenect format, or a whole run as a ROS 2 bag.
+
+``edgeloc record kinect DIR --frames N [--sim]`` writes fakenect files (INDEX.txt, r-*.ppm,
+d-*.pgm, a-*.dump); ``edgeloc record run DIR --seconds N [--sim]`` runs the robot's loop as
+``edgeloc run`` does (with ``--sim``, the simulated robot on its route, as fast as it goes)
+with ``[record]`` on, into bags under DIR (docs/recording.md).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ from typing import Any
 
 from edgeloc.cli import exitcodes
 
-HELP = "record Kinect frames as a fakenect recording (INDEX.txt, r-*.ppm, d-*.pgm, a-*.dump)"
+HELP = "record Kinect frames as a fakenect recording, or a run of the loop as a ROS 2 bag (MCAP)"
 
 TICK_HZ = 60e6  # the Kinect's frame timestamp counter (libfreenect #681)
 LEAD_IN_S = 0.3  # silence after the tilt record so a replaying reader starts both streams
@@ -19,15 +25,25 @@ TAIL_S = 0.1  # a closing tilt record this long after the last frame (see kinect
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("device", choices=("kinect",), help="what to record")
+    p.add_argument(
+        "device",
+        choices=("kinect", "run"),
+        help="kinect: camera frames (fakenect); run: the loop's sensors and estimate (bag)",
+    )
     p.add_argument("directory", metavar="DIR", type=Path, help="output directory (created)")
-    p.add_argument("--frames", type=int, required=True, metavar="N", help="RGB+depth pairs")
+    p.add_argument("--frames", type=int, metavar="N", help="kinect: RGB+depth pairs")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        metavar="N",
+        help="run: record this long (simulated seconds with --sim)",
+    )
     p.add_argument(
         "--sim",
         action="store_true",
-        help="render the frames with the simulator ([sim] world, robot on its route) "
-        "instead of reading the live Kinect",
+        help="the simulator ([sim] world, robot on its route) instead of the real devices",
     )
+    p.add_argument("--world", help="run --sim: the simulated world (default: [sim] world)")
     p.add_argument(
         "--timeout",
         type=float,
@@ -41,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     from edgeloc.errors import ConfigError
     from edgeloc.runtime import config
 
-    if args.frames < 1:
+    if args.device == "run":
+        return _record_run(args)
+    if args.frames is None or args.frames < 1:
         raise ConfigError("--frames: must be at least 1")
     cfg = config.load(args.config)
     if args.sim:
@@ -149,3 +167,69 @@ def _raw_tilt_of(frame: Any) -> Any:
         return None
     counts = [round(a * COUNTS_PER_G / STANDARD_GRAVITY) for a in tilt.accel]
     return RawTilt(*counts, round(tilt.tilt_deg * 2), tilt.status)
+
+
+def _record_run(args: argparse.Namespace) -> int:
+    """The loop with ``[record]`` on for ``--seconds``: the robot's, or the simulated one."""
+    from edgeloc.errors import ConfigError
+    from edgeloc.runtime import config
+    from edgeloc.runtime.logsetup import setup_logging
+
+    if args.seconds is None or not args.seconds > 0:
+        raise ConfigError("--seconds: record run needs a positive duration")
+    if args.frames is not None:
+        raise ConfigError("--frames: only for record kinect")
+    overrides = {"record": {"enabled": True, "directory": str(args.directory)}}
+    cfg = config.load(args.config, overrides=overrides)
+    setup_logging(args.verbose, cfg.log.level, cfg.log.timestamps)
+    status = _run_sim(cfg, args) if args.sim else _run_robot(cfg, args.seconds)
+    for bag in status["bags"]:
+        print(bag)
+    counts = ", ".join(f"{k} {status[k]}" for k in ("messages", "dropped", "write_errors"))
+    print(f"recorded {counts}", file=sys.stderr)
+    if status["failure"]:
+        print(f"edgeloc record: recording stopped: {status['failure']}", file=sys.stderr)
+        return exitcodes.ERROR
+    return exitcodes.OK
+
+
+def _recorder_status(observers: Any) -> dict[str, Any]:
+    from edgeloc.runtime.record.recorder import Recorder
+
+    for observer in observers:
+        if isinstance(observer, Recorder):
+            return {**observer.status(), "bags": list(observer.counters.bags)}
+    raise RuntimeError("the loop has no recorder")  # make_observers adds it with [record]
+
+
+def _run_sim(cfg: Any, args: argparse.Namespace) -> dict[str, Any]:
+    from edgeloc.evaluation.simjob import SimOptions, build
+
+    run = build(cfg, SimOptions(world=args.world))
+    observers = list(run.loop.observers)
+    try:
+        while run.scenario.now < args.seconds and not run.scenario.route_done:
+            run.loop.tick()
+            run.loop.rate.wait()
+    finally:
+        run.loop.close()  # the recorder writes what is queued and closes the bag
+    return _recorder_status(observers)
+
+
+def _run_robot(cfg: Any, seconds: float) -> dict[str, Any]:
+    """The service's loop (:func:`~edgeloc.runtime.service.build_service`, as ``edgeloc
+    run`` builds it) for ``seconds``; Ctrl-C stops it early, the bag closed all the same."""
+    from edgeloc.clock import MonotonicClock
+    from edgeloc.runtime.service import build_service
+
+    clock = MonotonicClock()
+    loop = build_service(cfg, clock)
+    observers = list(loop.observers)
+    end = clock.now() + seconds
+    try:
+        while clock.now() < end:
+            loop.tick()
+            loop.rate.wait()
+    finally:
+        loop.close()
+    return _recorder_status(observers)

@@ -1,7 +1,10 @@
-"""edgeloc replay: run the localizer over a recorded CARMEN log as fast as it goes.
+"""edgeloc replay: run the localizer over a recorded CARMEN log or ROS bag as fast as it goes.
 
-``--json`` writes the poses, CPU and error statistics; ``--plot`` draws the map with the
-estimated path against the truth, the error over distance and the particle count.
+A CARMEN log runs through AMCL directly, one update per scan; a bag (ROS 1, ROS 2 sqlite3 or
+MCAP, an edgeloc recording or anyone's) through the robot's own loop, vision included where
+images were recorded (:mod:`edgeloc.evaluation.bag_devices`). ``--json`` writes the poses,
+CPU and error statistics; ``--plot`` draws the map with the estimated path against the
+truth, the error over distance and the particle count.
 """
 
 from __future__ import annotations
@@ -9,16 +12,26 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 from edgeloc.cli import exitcodes
 from edgeloc.cli.options import add_json_option, add_plot_option, add_pose_option, pose_radians
 from edgeloc.cli.output import write_json
 
-HELP = "localize through a CARMEN laser log on a map; poses, CPU and error statistics as JSON"
+HELP = (
+    "localize through a CARMEN laser log or a ROS bag on a map; poses, CPU and error "
+    "statistics as JSON"
+)
+CARMEN_ONLY = ("odom_noise", "boxes", "kidnap", "max_lines")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="CARMEN log (.log or .log.gz)")
+    p.add_argument(
+        "log",
+        metavar="LOG",
+        help="CARMEN log (.log or .log.gz), or a bag: ROS 1 .bag, ROS 2 bag directory, "
+        ".mcap or .db3",
+    )
     p.add_argument("--map", metavar="MAP.yaml", help="ROS map_server YAML (default: [map] yaml)")
     add_pose_option(
         p,
@@ -63,6 +76,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--seed", type=int, help="seed of the filter (default: [amcl] random_seed, else 0)"
     )
     p.add_argument("--max-lines", type=int, metavar="N", help="read only the first N log lines")
+    bag = p.add_argument_group("bags (topics found by message type unless named)")
+    bag.add_argument(
+        "--scan-topic",
+        action="append",
+        default=[],
+        metavar="TOPIC",
+        help="a sensor_msgs/LaserScan topic (repeatable; default: all of them)",
+    )
+    bag.add_argument(
+        "--odom-topic",
+        metavar="TOPIC",
+        help="nav_msgs/Odometry topic "
+        "(default: /odom or the only one; without one, /tf odom -> base_link)",
+    )
+    bag.add_argument(
+        "--image-topic",
+        metavar="TOPIC",
+        help="RGB images, CompressedImage or Image (default: found by type)",
+    )
+    bag.add_argument("--depth-topic", metavar="TOPIC", help="depth Image, 16UC1 mm or 32FC1 m")
+    bag.add_argument("--odom-frame", default="odom", help="odometry frame on /tf (default odom)")
+    bag.add_argument("--base-frame", default="base_link", help="robot frame (default base_link)")
+    bag.add_argument("--no-vision", action="store_true", help="ignore the bag's camera images")
+    bag.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="loop rate (default: an edgeloc recording's, else [loop] rate_hz); above the "
+        "scan rate every scan gets its own tick",
+    )
+    bag.add_argument("--max-seconds", type=float, metavar="S", help="replay only the first S s")
     add_json_option(p, "the poses, CPU and error statistics")
     add_plot_option(
         p,
@@ -103,11 +147,14 @@ def run(args: argparse.Namespace) -> int:
     from edgeloc.evaluation import replay
     from edgeloc.formats.carmen import read_log
     from edgeloc.formats.map_files import load_map
+    from edgeloc.formats.rosbag import looks_like_bag
     from edgeloc.runtime import config
 
     cfg = config.load(args.config)
     map_path = args.map or cfg.map.yaml
     grid = load_map(map_path)
+    if looks_like_bag(args.log):
+        return _run_bag(args, cfg, grid, map_path)
     log = read_log(args.log, args.max_lines)
     logged = np.array(
         [m.laser_pose for m in log.scans if m.laser_pose is not None], dtype=np.float64
@@ -208,3 +255,113 @@ def _odometry_noise(cfg: object, seed: int):
         return corrupt_odometry(poses, params, rng)
 
     return corrupt
+
+
+def _run_bag(args: argparse.Namespace, cfg: Any, grid: Any, map_path: str) -> int:
+    """``edgeloc replay BAG``: the robot's loop over the bag."""
+    import numpy as np
+
+    from edgeloc.errors import ConfigError
+    from edgeloc.evaluation import bag_devices, replay
+    from edgeloc.formats import rosbag
+
+    given = [f"--{name.replace('_', '-')}" for name in CARMEN_ONLY if getattr(args, name)]
+    if args.odom_source != "laser":
+        given.append("--odom-source")
+    if given:
+        raise ConfigError(f"{', '.join(given)}: only for CARMEN logs, not bags")
+    data = rosbag.read_bag(
+        args.log,
+        scan_topics=args.scan_topic,
+        odom_topic=args.odom_topic,
+        image_topic=args.image_topic,
+        depth_topic=args.depth_topic,
+        odom_frames=(args.odom_frame, args.base_frame),
+        camera=not args.no_vision,
+        max_seconds=args.max_seconds,
+    )
+    rate = args.rate
+    if rate is None and data.recording is not None:
+        rate = 1.0 / float(data.recording["loop_period_s"])
+    recorded_map = (data.recording or {}).get("map_sha256")
+    map_matches = None if recorded_map is None else recorded_map == rosbag.grid_sha256(grid)
+    if map_matches is False:
+        print(
+            f"edgeloc replay: warning: {map_path} is not the map {args.log} was recorded on "
+            "(SHA-256 differs)",
+            file=sys.stderr,
+        )
+    seed = args.seed if args.seed is not None else cfg.loop.seed
+    options = bag_devices.BagReplayOptions(
+        initial_pose=pose_radians(args.initial_pose),
+        global_start=args.global_start,
+        seed=seed,
+        rate_hz=rate,
+        vision=not args.no_vision,
+    )
+    progress = ProgressBar("replay", not args.quiet)
+    result = bag_devices.replay_bag(cfg, data, grid, options, progress=progress)
+    for problem in result.problems:
+        print(f"edgeloc replay: warning: {problem}", file=sys.stderr)
+    sel = data.selection
+    out: dict[str, object] = {
+        "log": str(args.log),
+        "map": str(map_path),
+        "bag": {
+            "storage": data.storage,
+            "edgeloc_recording": data.recording is not None,
+            "map_matches_recording": map_matches,
+            "scan_topics": list(sel.scans),
+            "odometry": sel.odom or f"/tf {sel.odom_frames[0]} -> {sel.odom_frames[1]}",
+            "image_topic": sel.rgb,
+            "depth_topic": sel.depth,
+            "mounts": {
+                t: {"pose": [m.x, m.y, m.yaw], "upside_down": m.upside_down, "from": m.source}
+                for t, m in result.mounts.items()
+            },
+            "problems": result.problems,
+        },
+        "scans": len(result.poses),
+        "poses": [
+            [float(t), float(p[0]), float(p[1]), float(p[2])]
+            for t, p in zip(result.times, result.poses, strict=True)
+        ],
+        "updates": result.updates,
+        "cpu_s_per_update": result.cpu_s_per_update,
+        "particles": {
+            "final": int(result.particles[-1]) if len(result.particles) else 0,
+            "median": int(np.median(result.particles)) if len(result.particles) else 0,
+            "max": int(result.particles.max()) if len(result.particles) else 0,
+        },
+        "random_particles": result.random_particles,
+        "fixes": result.fixes,
+        "loop": {
+            k: result.summary[k]
+            for k in ("ticks", "camera_frames", "camera_dropped", "detections", "decisions")
+        },
+    }
+    truth = None
+    errors: dict[str, float] | None = None
+    if args.truth and len(result.poses):
+        truth = replay.align_truth(result.times, replay.read_truth(args.truth))
+        out["errors"] = errors = replay.error_stats(result.poses, truth)
+    if args.json:
+        write_json(out, args.json, indent=None)
+    summary = (
+        f"{len(result.poses)} ticks with scans, {result.updates} updates, "
+        f"{1000 * result.cpu_s_per_update:.2f} ms CPU/update, {result.fixes} landmark fixes"
+    )
+    if errors is not None:
+        summary += (
+            f"; error mean {100 * errors['mean_m']:.1f} cm, max {100 * errors['max_m']:.1f} cm, "
+            f"lost {100 * errors['lost_fraction']:.1f} %"
+        )
+    print(summary, file=sys.stderr)
+    if args.plot and len(result.poses):
+        from pathlib import Path
+
+        from edgeloc.evaluation.report_plot import plot_replay
+
+        plot_replay(grid, result, args.plot, truth, title=Path(args.log).name)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return exitcodes.OK

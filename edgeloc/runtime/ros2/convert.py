@@ -49,6 +49,13 @@ def header(frame_id: str, wall: float) -> Any:
     return msg("std_msgs/msg/Header")(ros_time(wall), frame_id)
 
 
+def header_ns(frame_id: str, stamp_ns: int) -> Any:
+    """``std_msgs/Header`` stamped to the nanosecond (a float of seconds since the epoch
+    holds only about 0.2 µs)."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return msg("std_msgs/msg/Header")(msg("builtin_interfaces/msg/Time")(sec, nanosec), frame_id)
+
+
 def quaternion(yaw: float) -> Any:
     return msg("geometry_msgs/msg/Quaternion")(0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
 
@@ -184,6 +191,112 @@ def occupancy_grid(frame_id: str, wall: float, grid: Any) -> Any:
     return msg("nav_msgs/msg/OccupancyGrid")(header(frame_id, wall), info, cells.reshape(-1))
 
 
+# ----------------------------------------------------------------------------- sensors
+
+
+def laser_scan(
+    frame_id: str,
+    stamp_ns: int,
+    ranges: NDArray[np.float64],
+    angle_min: float,
+    angle_increment: float,
+    range_min: float,
+    range_max: float,
+) -> Any:
+    """``sensor_msgs/LaserScan`` of one scan (ranges in metres; NaN = no return, as REP-117
+    allows for a missing measurement). The message's fields are float32."""
+    r = np.asarray(ranges, dtype=np.float32)
+    angle_max = angle_min + angle_increment * max(len(r) - 1, 0)
+    return msg("sensor_msgs/msg/LaserScan")(
+        header_ns(frame_id, stamp_ns),
+        float(angle_min),
+        float(angle_max),
+        float(angle_increment),
+        0.0,
+        0.0,
+        float(range_min),
+        float(range_max),
+        r,
+        np.zeros(0, dtype=np.float32),
+    )
+
+
+def odometry(frames: Frames, stamp_ns: int, base_in_odom: Sequence[float]) -> Any:
+    """``nav_msgs/Odometry``: base_link in odom (no twist, covariances zero: the base reports
+    neither)."""
+    x, y, yaw = (float(v) for v in base_in_odom[:3])
+    with_cov = msg("geometry_msgs/msg/PoseWithCovariance")(pose(x, y, yaw), np.zeros(36))
+    vector = msg("geometry_msgs/msg/Vector3")
+    twist = msg("geometry_msgs/msg/Twist")(vector(0.0, 0.0, 0.0), vector(0.0, 0.0, 0.0))
+    twist_cov = msg("geometry_msgs/msg/TwistWithCovariance")(twist, np.zeros(36))
+    head = header_ns(frames.odom, stamp_ns)
+    return msg("nav_msgs/msg/Odometry")(head, frames.base, with_cov, twist_cov)
+
+
+def quaternion_of_matrix(rotation: Any) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of a 3x3 rotation matrix (Shepperd's method, w >= 0)."""
+    m = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+    trace = float(np.trace(m))
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
+        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
+        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
+        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
+        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
+
+
+def static_transforms(stamp_ns: int, transforms: Sequence[tuple[str, str, Any]]) -> Any:
+    """``tf2_msgs/TFMessage`` for ``/tf_static`` of ``(parent, child, T)`` with ``T`` the
+    4x4 pose of ``child`` in ``parent``."""
+    found = []
+    for parent, child, matrix in transforms:
+        t = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
+        vector = msg("geometry_msgs/msg/Vector3")(*(float(v) for v in t[:3, 3]))
+        rotation = msg("geometry_msgs/msg/Quaternion")(*quaternion_of_matrix(t[:3, :3]))
+        moved = msg("geometry_msgs/msg/Transform")(vector, rotation)
+        head = header_ns(parent, stamp_ns)
+        found.append(msg("geometry_msgs/msg/TransformStamped")(head, child, moved))
+    return msg("tf2_msgs/msg/TFMessage")(found)
+
+
+def compressed_image(frame_id: str, stamp_ns: int, fmt: str, data: bytes) -> Any:
+    """``sensor_msgs/CompressedImage`` of already encoded bytes; ``fmt`` as
+    compressed_image_transport writes it (``"rgb8; jpeg compressed bgr8"``)."""
+    payload = np.frombuffer(data, dtype=np.uint8)
+    return msg("sensor_msgs/msg/CompressedImage")(header_ns(frame_id, stamp_ns), fmt, payload)
+
+
+def image(frame_id: str, stamp_ns: int, pixels: NDArray[Any], encoding: str) -> Any:
+    """``sensor_msgs/Image`` of a 2-D (or H x W x C) array, little endian, rows packed."""
+    a = np.ascontiguousarray(pixels)
+    if a.dtype.byteorder == ">":
+        a = a.astype(a.dtype.newbyteorder("<"))
+    height, width = a.shape[:2]
+    step = a.strides[0]
+    data = a.view(np.uint8).reshape(-1)
+    return msg("sensor_msgs/msg/Image")(
+        header_ns(frame_id, stamp_ns), height, width, encoding, 0, step, data
+    )
+
+
+def text(data: str) -> Any:
+    """``std_msgs/String``."""
+    return msg("std_msgs/msg/String")(data)
+
+
 # ----------------------------------------------------------------------------- diagnostics
 
 
@@ -221,11 +334,13 @@ def diagnostic_statuses(
     record: Mapping[str, Any],
     landmarks: Mapping[str, Any],
     interface: Mapping[str, Any],
+    interface_label: tuple[str, str] = ("ros2", "rmw_zenoh"),
 ) -> list[Status]:
     """The statuses of one status record: ``<node>: localization`` (summary, pose and every
     counter), ``<node>: <device>`` for each device (state, health counters, last error),
     ``<node>: landmarks`` (the last fusion decision and counts per decision) and
-    ``<node>: ros2`` (this interface's own counters)."""
+    ``<node>: ros2`` (this interface's own counters; ``interface_label`` renames it, e.g.
+    ``("record", "bag")`` for the recorder's)."""
     summary = str(record.get("status", ""))
     level = LOCALIZATION_LEVELS.get(summary.partition(":")[0], WARN)
     if level == OK and "only" in summary:  # "ok (landmarks + odometry only)"
@@ -248,7 +363,8 @@ def diagnostic_statuses(
     decision = str(landmarks.get("last_decision") or "")
     statuses.append((OK, f"{node_name}: landmarks", decision, node_name, key_values(landmarks)))
     interface_values = key_values(interface)
-    statuses.append((OK, f"{node_name}: ros2", "rmw_zenoh", node_name, interface_values))
+    name, message = interface_label
+    statuses.append((OK, f"{node_name}: {name}", message, node_name, interface_values))
     return statuses
 
 
@@ -276,9 +392,10 @@ def diagnostics_cdr(
     record: Mapping[str, Any],
     landmarks: Mapping[str, Any],
     interface: Mapping[str, Any],
+    interface_label: tuple[str, str] = ("ros2", "rmw_zenoh"),
 ) -> bytes:
     """The CDR bytes of :func:`diagnostics`, written directly."""
-    statuses = diagnostic_statuses(node_name, record, landmarks, interface)
+    statuses = diagnostic_statuses(node_name, record, landmarks, interface, interface_label)
     return typestore.diagnostic_array_cdr(*stamp(wall), "", statuses)
 
 

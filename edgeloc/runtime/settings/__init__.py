@@ -16,6 +16,7 @@ from edgeloc.drivers.atrv_base import BaseSettings
 from edgeloc.drivers.hokuyo_urg import UrgSettings
 from edgeloc.drivers.kinect import KinectSettings
 from edgeloc.drivers.sick_lms200 import SickSettings
+from edgeloc.runtime.record.settings import RecordSettings
 from edgeloc.runtime.ros2.settings import Ros2Settings
 from edgeloc.runtime.settings.localization import MapSettings
 from edgeloc.runtime.settings.log import LogSettings
@@ -45,6 +46,7 @@ SECTIONS: tuple[type, ...] = (
     MapSettings,
     OdometryCheckSettings,
     OutputSettings,
+    RecordSettings,
     RobotSettings,
     Ros2Settings,
     SickSettings,
