@@ -49,7 +49,7 @@ def main() -> None:
     ap.add_argument("--sort", default="tottime")
     a = ap.parse_args()
     from edgeloc.core.depth import CameraModel
-    from edgeloc.core.vision import VisionSettings, VisionPipeline
+    from edgeloc.core.vision import VisionPipeline, VisionSettings
     from edgeloc.evaluation.bench import pin_to_one_core
     from edgeloc.evaluation.bench_vision import bench_pipeline
     from edgeloc.runtime import config

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from edgeloc.core import kld, resample
-from edgeloc.core.geometry import angle_diff, se2_between, se2_compose, wrap_angle
+from edgeloc.core.geometry import TWO_PI, angle_diff, se2_between, se2_compose, wrap_angle
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.motion_model import sample_motion
 from edgeloc.core.sensor_model import BeamSkip, LikelihoodField, RangeScan, beam_endpoints
@@ -200,6 +200,32 @@ class PoseEstimate:
     clusters: int
 
 
+# --------------------------------------------------------------------------- one pose
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+def pose_between(a: Array, b: Array) -> Array:
+    """:func:`~edgeloc.core.geometry.se2_between` of two single poses in plain floats (the
+    filter calls it every tick; numpy's per-call overhead is most of the work on 3 values)."""
+    ax, ay, at = a.tolist()
+    bx, by, bt = b.tolist()
+    c, s = math.cos(at), math.sin(at)
+    ix, iy, it = -c * ax - s * ay, s * ax - c * ay, _wrap(-at)
+    c, s = math.cos(it), math.sin(it)
+    return np.array([ix + c * bx - s * by, iy + s * bx + c * by, _wrap(it + bt)])
+
+
+def pose_compose(a: Array, b: Array) -> Array:
+    """:func:`~edgeloc.core.geometry.se2_compose` of two single poses in plain floats."""
+    ax, ay, at = a.tolist()
+    bx, by, bt = b.tolist()
+    c, s = math.cos(at), math.sin(at)
+    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, _wrap(at + bt)])
+
+
 # --------------------------------------------------------------------------- clustering
 
 
@@ -222,7 +248,10 @@ def cluster_labels(xy: Array, cell: float) -> tuple[NDArray[np.int32], int]:
 def weighted_covariance(poses: Array, weights: Array, mean: Array) -> Array:
     """Covariance of ``poses`` about ``mean`` with yaw differences wrapped."""
     d = poses - mean
-    d[:, 2] = angle_diff(poses[:, 2], mean[2])
+    yaw = d[:, 2]  # angle_diff(poses[:, 2], mean[2]), in place
+    yaw += math.pi
+    np.remainder(yaw, TWO_PI, out=yaw)
+    yaw -= math.pi
     w = weights / weights.sum()
     return (d * w[:, None]).T @ d
 
@@ -249,14 +278,15 @@ def best_cluster_estimate(
     # reductions across the short axis of (N, 2) arrays are slow.
     inv = 1.0 / cell
     x, y = poses[:, 0], poses[:, 1]
-    lo = np.floor(np.array([x.min(), y.min()]) * inv)
-    span = np.floor(np.array([x.max(), y.max()]) * inv) - lo
-    if span[0] <= 1 and span[1] <= 1:
+    lo_x, lo_y = math.floor(float(x.min()) * inv), math.floor(float(y.min()) * inv)
+    span_x = math.floor(float(x.max()) * inv) - lo_x
+    span_y = math.floor(float(y.max()) * inv) - lo_y
+    if span_x <= 1 and span_y <= 1:
         single = True  # within 2 x 2 cells every occupied cell touches every other
-    elif span[0] <= 2 and span[1] <= 2:
+    elif span_x <= 2 and span_y <= 2:
         # Within 3 x 3 cells: one cluster if the middle cell is occupied (all touch it).
-        mid = lo + (span == 2)
-        single = bool(np.any((np.floor(x * inv) == mid[0]) & (np.floor(y * inv) == mid[1])))
+        mid_x, mid_y = lo_x + (span_x == 2), lo_y + (span_y == 2)
+        single = bool(np.any((np.floor(x * inv) == mid_x) & (np.floor(y * inv) == mid_y)))
     else:
         single = False
     if single:
@@ -396,7 +426,7 @@ class Amcl:
         odom = np.asarray(odom, dtype=np.float64)
         if self._odom_at_update is None:
             self._odom_at_update = odom
-        delta = se2_between(self._odom_at_update, odom)
+        delta = pose_between(self._odom_at_update, odom)
         moved = (
             math.hypot(delta[0], delta[1]) >= self.params.update_min_d
             or abs(delta[2]) >= self._min_a
@@ -407,7 +437,7 @@ class Amcl:
             self.particles, self._odom_at_update, odom, self.params.alphas, self.rng
         )
         if self._previous is not None:
-            self._previous = se2_compose(self._previous, delta)
+            self._previous = pose_compose(self._previous, delta)
         self._odom_at_update = odom
         self._force = False
         self._weigh(scans)
@@ -486,7 +516,7 @@ class Amcl:
         idx = resample.low_variance(self.weights, n_max, self.rng)
         if adaptive:  # KLD keeps a prefix: it must be a random subsample, not sorted
             idx = idx[self.rng.permutation(n_max)]
-        candidates = self.particles[idx]
+        candidates = self.particles.take(idx, axis=0)
         share = self.random_fraction
         n_random = int(self.rng.binomial(n_max, share)) if share > 0 else 0
         if n_random:
@@ -534,7 +564,7 @@ class Amcl:
         est = self.estimate.pose
         if self._odom_at_update is None:
             return est.copy()
-        return se2_compose(est, se2_between(self._odom_at_update, odom))
+        return pose_compose(est, pose_between(self._odom_at_update, np.asarray(odom, float)))
 
     def particles_at(self, odom: ArrayLike) -> Array:
         """The particles carried forward to odometry pose ``odom`` (since the last update),
@@ -544,10 +574,15 @@ class Amcl:
         return se2_compose(self.particles, se2_between(self._odom_at_update, odom))
 
     def fit(self, poses: ArrayLike, scans: list[RangeScan]) -> Array:
-        """Mean beam log-likelihood of arbitrary poses ``(M, 3)`` against ``scans``."""
-        return self.model.mean_beam_log_likelihood(
-            np.atleast_2d(np.asarray(poses, dtype=np.float64)), scans, self.params.laser_max_beams
+        """Mean beam log-likelihood of arbitrary poses ``(M, 3)`` against ``scans``; the
+        end points of scans the last update used are not computed again."""
+        mb = self.params.laser_max_beams
+        known = {id(scan): ends for scan, ends in self._prepared}
+        prepared = [(s, known[id(s)] if id(s) in known else beam_endpoints(s, mb)) for s in scans]
+        total, beams = self.model.log_likelihood(
+            np.atleast_2d(np.asarray(poses, dtype=np.float64)), prepared
         )
+        return total / max(beams, 1)
 
     def reweight(self, log_likelihood: ArrayLike) -> None:
         """Multiply the weights by ``exp(log_likelihood)`` per particle (a measurement)."""

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from edgeloc.core.amcl import Amcl, gaussian_poses
+from edgeloc.core.amcl import Amcl, gaussian_poses, pose_between
 from edgeloc.core.geometry import (
     angle_diff,
     information_weighted_mean,
@@ -157,6 +157,8 @@ class LandmarkFusion:
         self.decisions: deque[FusionDecision] = deque(maxlen=1000)
         self._pending = _Pending()
         self._last_odom: Array | None = None
+        # the floor on a fix's variances, once (they are settings)
+        self._variance_floor = np.diag(_diag_var(params.min_fix_sigma)).copy()
 
     def _decide(
         self,
@@ -190,18 +192,15 @@ class LandmarkFusion:
     ) -> FusionDecision:
         """Feed one fix taken at odometry pose ``odom``; ``scans`` enable the laser-fit test."""
         odom = np.asarray(odom, dtype=np.float64)
-        motion = (
-            None if self._last_odom is None else se2_compose(se2_inverse(self._last_odom), odom)
-        )
+        motion = None if self._last_odom is None else pose_between(self._last_odom, odom)
         self._last_odom = odom
         filtered = self.filter.update(fix.pose, fix.covariance, fix.t, motion)
         z = filtered.pose
         # The filter's covariance shrinks with every frame as if their errors were
         # independent; a code's placement error is not, so gate and fuse with one fix's
         # covariance (floored at the placement/calibration error).
-        r = np.asarray(fix.covariance, dtype=np.float64).copy()
-        floor = np.diag(_diag_var(self.params.min_fix_sigma))
-        r = r + np.diag(np.maximum(floor - np.diag(r), 0.0))
+        r = np.array(fix.covariance, dtype=np.float64)
+        np.fill_diagonal(r, np.maximum(r.diagonal(), self._variance_floor))
         current = amcl.pose_at(odom)
         policy = self.params.policy
         if policy == "off":

@@ -23,8 +23,8 @@ def _wrap(a: float) -> float:
 
 def decompose(odom_old: ArrayLike, odom_new: ArrayLike) -> tuple[float, float, float]:
     """``(rot1, trans, rot2)`` of the move between two odometry poses."""
-    x0, y0, t0 = (float(v) for v in np.asarray(odom_old, dtype=np.float64))
-    x1, y1, t1 = (float(v) for v in np.asarray(odom_new, dtype=np.float64))
+    x0, y0, t0 = np.asarray(odom_old, dtype=np.float64).tolist()
+    x1, y1, t1 = np.asarray(odom_new, dtype=np.float64).tolist()
     c, s = math.cos(t0), math.sin(t0)
     dx, dy = c * (x1 - x0) + s * (y1 - y0), -s * (x1 - x0) + c * (y1 - y0)
     trans = math.hypot(dx, dy)
@@ -72,13 +72,16 @@ def sample_motion(
     trans_hat *= -st
     trans_hat += trans
     out = np.empty_like(p)
-    out[:, 0] = p[:, 0] + trans_hat * np.cos(heading)
-    out[:, 1] = p[:, 1] + trans_hat * np.sin(heading)
+    step = np.cos(heading)
+    step *= trans_hat
+    np.add(p[:, 0], step, out=out[:, 0])
+    np.sin(heading, out=step)
+    step *= trans_hat
+    np.add(p[:, 1], step, out=out[:, 1])
     turn = noise[2]
     turn *= -s2
     turn += heading
     turn += rot2 + math.pi
     np.remainder(turn, 2.0 * math.pi, out=turn)
-    turn -= math.pi  # wrapped into [-pi, pi), as geometry.wrap_angle
-    out[:, 2] = turn
+    np.subtract(turn, math.pi, out=out[:, 2])  # wrapped into [-pi, pi), as wrap_angle
     return out

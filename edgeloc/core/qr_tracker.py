@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from edgeloc.core.landmark import QR_MODULES
 from edgeloc.core.qr import (
+    Decoded,
     Detection,
     already_seen,
     as_grey,
@@ -72,13 +73,19 @@ class Tracker:
     ``search_every`` frames while nothing is tracked (default 1: every frame; on the
     bench's loop, 2 missed a landmark that decodes in one frame of its passage only). A
     code decoded there overrides a followed one in its place. A track is dropped after
-    ``max_misses`` frames without its code.
+    ``max_misses`` frames without its code. While nothing is tracked, the search may
+    decode the frame decimated by ``search_downscale`` (corners refined at full size),
+    and, with ``still_diff`` > 0, skips a frame that differs from the last searched one
+    (which found nothing) by less than ``still_diff`` grey levels at every pixel of an
+    8x8-decimated thumbnail: standing still, nothing new can have come into view
+    (``still`` tells a caller so after the update).
     ``roi_fallback`` (e.g. the paper's threshold) is applied to a track's crop and
     decoded again when the plain crop fails: cheap, since the crop is small, and it
     rescues codes under glare.
 
     Counters: ``full_frames`` (full-frame decodes), ``roi_decodes`` (tracked crops looked
-    at, decoded or followed), ``roi_followed`` (of those, followed without decoding).
+    at, decoded or followed), ``roi_followed`` (of those, followed without decoding),
+    ``still_skips`` (searches skipped on an unchanged frame).
     After each update ``searched`` tells whether the full frame was scanned and ``grey``
     holds that frame's grey image (None otherwise), for a caller's own full-frame pass.
     """
@@ -96,6 +103,8 @@ class Tracker:
         verify_every: int = 10,
         max_grid_errors: int = MAX_GRID_ERRORS,
         search_every: int = 1,
+        search_downscale: int = 1,
+        still_diff: int = 0,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback
@@ -106,7 +115,11 @@ class Tracker:
         self.verify_every = max(1, verify_every)
         self.max_grid_errors = max_grid_errors
         self.search_every = max(1, search_every)
+        self.search_downscale = max(1, search_downscale)
+        self.still_diff = still_diff
         self.searched = False  # whether the last update scanned the full frame
+        self.still = False  # whether the last update skipped its search on a still frame
+        self._searched_thumb: NDArray[np.uint8] | None = None  # of the last empty search
         self.grey: NDArray[np.uint8] | None = None  # the last update's full grey frame
         self._decode = decoder(backend)
         self._tracks: list[_Track] = []
@@ -114,10 +127,12 @@ class Tracker:
         self.full_frames = 0
         self.roi_decodes = 0
         self.roi_followed = 0
+        self.still_skips = 0
 
     def reset(self) -> None:
         self._tracks.clear()
         self._frames_since_full = _NEVER
+        self._searched_thumb = None
 
     @property
     def tracks(self) -> list[tuple[str, NDArray[np.float64]]]:
@@ -163,12 +178,27 @@ class Tracker:
         self._frames_since_full += 1
         every = self.full_frame_every if self._tracks else self.search_every
         self.searched = lost or self._frames_since_full >= every
+        self.still = False
+        thumb = None
+        if self.searched and not self._tracks and self.still_diff > 0:
+            thumb = _thumbnail(image)
+            last = self._searched_thumb
+            if last is not None and int(_absdiff_max(thumb, last)) < self.still_diff:
+                self.searched, self.still = False, True
+                self.still_skips += 1
         self.grey = None
         if self.searched:
             grey = self.grey = as_grey(image, order)
             self._frames_since_full = 0
             self.full_frames += 1
-            for text, c, n in decode_any_size(grey, self._decode):
+            searching = not self._tracks and not found
+            raw = (
+                self._search_downscaled(grey)
+                if searching and self.search_downscale > 1
+                else decode_any_size(grey, self._decode)
+            )
+            self._searched_thumb = thumb if searching and not raw else None
+            for text, c, n in raw:
                 if already_seen([f.detection for f in found if f.decoded], text, c):
                     continue
                 under = [f for f in found if _covers(f.detection, c)]
@@ -181,6 +211,16 @@ class Tracker:
                 found.append(_Found(d, grid, True))
         self._update_tracks(found)
         return [f.detection for f in found]
+
+    def _search_downscaled(self, grey: NDArray[np.uint8]) -> list[Decoded]:
+        """Decode the frame decimated by ``search_downscale`` (corners in full-size pixels:
+        small pixel centre j covers big pixels f*j ... f*j + f-1, centre f*j + (f-1)/2)."""
+        import cv2
+
+        f = self.search_downscale
+        h, w = grey.shape
+        small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA)
+        return [(t, c * f + (f - 1) / 2.0, n) for t, c, n in self._decode(small)]
 
     def _follow(
         self, crop: NDArray[np.uint8], t: _Track, corners: NDArray[np.float64]
@@ -250,6 +290,18 @@ class Tracker:
                 t.velocity = np.zeros((4, 2))
                 kept.append(t)
         self._tracks = kept
+
+
+def _thumbnail(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """Every 8th pixel of every 8th row (the green channel of a colour frame)."""
+    return np.ascontiguousarray(image[::8, ::8] if image.ndim == 2 else image[::8, ::8, 1])
+
+
+def _absdiff_max(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> int:
+    """The largest absolute difference of two uint8 images of one shape."""
+    import cv2
+
+    return int(cv2.minMaxLoc(cv2.absdiff(a, b))[1])
 
 
 def _nearest_track(tracks: list[_Track], d: Detection) -> _Track | None:

@@ -36,8 +36,11 @@ def low_variance(weights: ArrayLike, n: int, rng: np.random.Generator) -> NDArra
         raise ValueError("low_variance: weights must have a positive sum")
     cumulative = np.cumsum(w / total)
     cumulative[-1] = 1.0  # guard against round-off leaving the last pointer unmatched
-    pointers = (rng.random() + np.arange(n)) / n
-    return np.searchsorted(cumulative, pointers, side="right").clip(0, w.size - 1)
+    pointers = np.arange(n, dtype=np.float64)
+    pointers += rng.random()
+    pointers /= n
+    idx = np.searchsorted(cumulative, pointers, side="right")
+    return np.minimum(idx, w.size - 1, out=idx)
 
 
 def effective_sample_size(weights: ArrayLike) -> float:

@@ -55,6 +55,11 @@ from edgeloc.core.threshold import adaptive_threshold, to_grey
 from edgeloc.errors import LandmarkError
 from edgeloc.schema import Invalid, key, section
 
+#: the median grey level the light retry brightens a frame to
+GAIN_TARGET = 128
+#: decoded payloads kept (a site has a few hundred codes; a frame sees a few)
+LANDMARK_CACHE = 256
+
 
 @section("vision", "Ceiling-landmark vision: QR detection, depth, landmark and robot pose")
 @dataclass(frozen=True)
@@ -86,10 +91,18 @@ class VisionSettings:
         "frame when nothing decodes and a light is in view (measured: 88 % -> 98 % of frames "
         "with a light in view decoded)",
     )
+    light_gain_retry: bool = key(
+        True,
+        "harsh light: the full-frame retry first decodes the frame brightened so that its "
+        f"median grey is {GAIN_TARGET} (a lamp in view makes the camera expose for it and "
+        "leaves the codes beside it too dark for the decoder), the threshold only if that "
+        "finds nothing; measured in the loop: docs/vision.md",
+    )
     light_fallback_every: int = key(
-        2,
-        "run that full-frame threshold retry on every n-th frame without a decode (measured in the "
-        "loop: every 2nd frame keeps 463 of 464 fixes and all codes, at 27 % less vision CPU)",
+        6,
+        "run that full-frame retry on every n-th frame without a decode (measured in the loop, "
+        "brightened first: every 6th makes more fixes than the threshold alone every 2nd, at "
+        "12 % less vision CPU; docs/vision.md, Search choices)",
         minimum=1,
     )
     light_saturated_share: float = key(
@@ -105,6 +118,26 @@ class VisionSettings:
     )
     tracker_full_frame_every: int = key(
         5, "also decode the full frame every N frames, to pick up new codes", minimum=1
+    )
+    search_every: int = key(
+        1,
+        "with no code tracked, decode the full frame every N frames (measured in the loop: "
+        "docs/vision.md, search choices)",
+        minimum=1,
+    )
+    search_downscale: int = key(
+        1,
+        "with no code tracked, decode the full frame decimated by this factor (1 = full size)",
+        minimum=1,
+        maximum=4,
+    )
+    search_still_diff: int = key(
+        0,
+        "with no code tracked, skip the search (and the light retry) on a frame that differs "
+        "from the last fruitless one by less than this many grey levels everywhere on an "
+        "8x8-decimated thumbnail (the robot stands still); 0 = off",
+        minimum=0,
+        maximum=255,
     )
     depth_method: str = key(
         "plane",
@@ -235,6 +268,7 @@ class VisionPipeline:
         self._fix_limits = params.fix_limits()
         # last frame's depth plane per tracked code: the start of this frame's refit
         self._planes: dict[str, Plane] = {}
+        self._landmarks: dict[str, tuple[LandmarkPose, NDArray[np.float64]]] = {}
         #: share of the code's sheet with valid depth at the last :meth:`camera_pose`
         self.last_depth_coverage = math.nan
         self._fallback_frames = 0  # frames that qualified for the full-frame light retry
@@ -245,6 +279,9 @@ class VisionPipeline:
                 refine=params.refine_corners,
                 backend=backend,
                 roi_fallback=self._threshold if params.light_fallback else None,
+                search_every=params.search_every,
+                search_downscale=params.search_downscale,
+                still_diff=params.search_still_diff,
             )
             if params.tracker and params.mode == "ours"
             else None
@@ -252,6 +289,20 @@ class VisionPipeline:
 
     def _threshold(self, grey: NDArray[np.uint8]) -> NDArray[np.uint8]:
         return adaptive_threshold(grey, self.params.threshold_window, self.params.threshold_offset)
+
+    def _landmark(self, payload: str) -> tuple[LandmarkPose, NDArray[np.float64]]:
+        """The payload's landmark and ``T_map_landmark``: decoded (and its MAC checked)
+        once per payload, since a tracked code brings the same one frame after frame.
+        Raises :class:`LandmarkError` for a bad payload (never cached)."""
+        hit = self._landmarks.get(payload)
+        if hit is None:
+            landmark = decode_payload(payload, self.site_key)
+            if len(self._landmarks) >= LANDMARK_CACHE:
+                self._landmarks.pop(next(iter(self._landmarks)))
+            matrix = landmark.matrix()
+            matrix.setflags(write=False)  # shared by every frame that sees the code
+            hit = self._landmarks[payload] = (landmark, matrix)
+        return hit
 
     def light_in_view(self, image: NDArray[np.uint8]) -> bool:
         """A saturated patch (a lamp) in a grey or colour frame, judged on every 4th pixel
@@ -286,17 +337,34 @@ class VisionPipeline:
             if p.downscale > 1:
                 return self._detect_downscaled(grey)
             dets = qr.detect(grey, refine=p.refine_corners)
-        if not dets and p.light_fallback and self._fallback_due() and self.light_in_view(rgb):
+        still = self._tracker is not None and self._tracker.still
+        if (
+            not dets
+            and p.light_fallback
+            and not still
+            and self._fallback_due()
+            and self.light_in_view(rgb)
+        ):
             if grey is None:  # the tracker may have converted the whole frame already
                 tracked = self._tracker.grey if self._tracker is not None else None
                 grey = tracked if tracked is not None else to_grey(rgb, "rgb")
-            dets = [
-                qr.make_detection(grey, t, c, n, refine=p.refine_corners)
-                for t, c, n in self._decode(self._threshold(grey))
-            ]
+            brighter = brightened(grey) if p.light_gain_retry else None
+            if brighter is not None:
+                dets = self._detections(grey, brighter)
+            if not dets:
+                dets = self._detections(grey, self._threshold(grey))
             if self._tracker is not None:
                 self._tracker.add(dets)
         return dets
+
+    def _detections(
+        self, grey: NDArray[np.uint8], decoded_from: NDArray[np.uint8]
+    ) -> list[qr.Detection]:
+        """Codes decoded from a processed copy of ``grey``, refined on ``grey`` itself."""
+        return [
+            qr.make_detection(grey, t, c, n, refine=self.params.refine_corners)
+            for t, c, n in self._decode(decoded_from)
+        ]
 
     def _fallback_due(self) -> bool:
         # A code under a lamp stays in view for many frames: retrying every n-th frame
@@ -454,7 +522,7 @@ class VisionPipeline:
         candidates: list[tuple[qr.Detection, LandmarkPose, CameraLandmark, LandmarkFix]] = []
         for det in dets:
             try:
-                landmark = decode_payload(det.payload, self.site_key)
+                landmark, T_map_landmark = self._landmark(det.payload)
             except LandmarkError as exc:
                 rejections.append(Rejection(det.payload, Reject.PAYLOAD, str(exc)))
                 continue
@@ -482,7 +550,7 @@ class VisionPipeline:
                     coverage.append(self.last_depth_coverage)
             fix = landmark_fix(
                 det.payload,
-                landmark.matrix(),
+                T_map_landmark,
                 cam.T_camera_landmark,
                 cam.covariance,
                 self.T_base_camera,
@@ -509,27 +577,45 @@ class VisionPipeline:
         return VisionResult(tuple(dets), observations, fix, tuple(rejections), tuple(coverage))
 
 
+def brightened(grey: NDArray[np.uint8], target: int = GAIN_TARGET) -> NDArray[np.uint8] | None:
+    """``grey`` scaled (saturating) so that its median, judged on every 4th pixel, is
+    ``target``; None when it is that bright already (nothing to gain)."""
+    import cv2
+
+    sample = grey[::4, ::4].ravel()
+    median = float(np.partition(sample, sample.size // 2)[sample.size // 2])
+    if median >= 0.95 * target:
+        return None
+    return cv2.convertScaleAbs(grey, alpha=target / max(median, 1.0))
+
+
 def _shrink(corners: NDArray[np.float64], factor: float) -> NDArray[np.float64]:
     c = corners.mean(axis=0)
     return c + (corners - c) * factor
 
 
 def _quad_area(quad: NDArray[np.float64]) -> float:
-    """Area of a simple polygon (shoelace), in px²."""
-    x, y = quad[:, 0], quad[:, 1]
-    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    """Area of a simple polygon (shoelace), in px² (plain floats: four corners)."""
+    pts = quad.tolist()
+    twice = 0.0
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        twice += x0 * y1 - y0 * x1
+    return 0.5 * abs(twice)
 
 
 def _inside_quad(uv: NDArray[np.float64], quad: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Points inside a convex quadrilateral (either winding)."""
-    if len(uv) == 0:
-        return np.zeros(0, dtype=bool)
-    a = quad
-    b = quad[[1, 2, 3, 0]]
-    cross = (b[:, 0] - a[:, 0])[None, :] * (uv[:, 1:2] - a[:, 1][None, :]) - (b[:, 1] - a[:, 1])[
-        None, :
-    ] * (uv[:, 0:1] - a[:, 0][None, :])
-    return np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
+    """Points inside a convex quadrilateral (either winding): on the same side of all
+    four edges (one edge at a time over all points: reductions across the short axis of
+    an ``(N, 4)`` array are slow)."""
+    u, v = uv[:, 0], uv[:, 1]
+    left = np.ones(len(uv), dtype=bool)
+    right = np.ones(len(uv), dtype=bool)
+    pts = quad.tolist()
+    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
+        cross = (bx - ax) * (v - ay) - (by - ay) * (u - ax)
+        left &= cross >= 0
+        right &= cross <= 0
+    return left | right
 
 
 def _square_points(t: NDArray[np.float64], size: float) -> NDArray[np.float64]:

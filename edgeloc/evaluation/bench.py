@@ -6,12 +6,9 @@ machine the bench runs on, so "≤ 8 % of one core here" means about half an Ato
 The bench pins itself to one CPU (``sched_setaffinity``) and tells OpenCV to use one
 thread, so the figures are one-core figures.
 
-Memory and start-up are judged on the robot process alone (:func:`robot_figures`): the
-simulated loop runs first and its devices' output (odometry, scans, camera frames) is
-recorded to a temporary directory with the map; a fresh interpreter then builds what
-``edgeloc run`` builds (config, map, AMCL with the fusion policy, vision, every driver
-module, supervision, the loop) and runs it on the recording. The simulator's world and
-renderer are never built there; its peak RSS (``VmHWM``) and RSS by stage are reported.
+Memory and start-up are judged on the robot process alone (``bench_robot``): the simulated
+loop's device output is recorded, then a fresh interpreter runs what ``edgeloc run`` builds
+on it, without the simulator's world or renderer.
 The loop's CPU share is measured with the default tracker and, on the very same camera
 frames, with the decode-every-frame tracker (:data:`DECODE_EVERY_FRAME`), beside the
 landmark fixes, passages and distinct codes each one made.
@@ -22,28 +19,87 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 ATOM_SLOWDOWN = 6.0
 BUDGETS = {
-    "loop_cpu_share": 0.08,  # of one core here, at 10 Hz lasers + 30 Hz camera
+    # of one core here, at 10 Hz lasers + 30 Hz camera, judged on the robot process
+    "loop_cpu_share": 0.04,
     "rss_mb": 150.0,
-    "startup_to_first_pose_s": 2.0,
-    "vision_no_code_ms": 1.0,
-    "vision_one_code_ms": 2.0,
-    "amcl_update_ms": 1.0,
+    "startup_to_first_pose_s": 0.5,
+    "vision_no_code_ms": 0.3,
+    "vision_one_code_ms": 1.0,
+    "amcl_update_ms": 0.5,
     "ros2_added_cpu_pct": 0.3,  # % of one core here, 10 Hz pose + 2 Hz particles
     "view_added_cpu_pct": 1.0,  # % of one core here, one browser connected
 }
+#: which measurement (``host_load`` key) each budget's figure comes from
+BUDGET_MEASUREMENT = {
+    "loop_cpu_share": "robot",
+    "rss_mb": "robot",
+    "startup_to_first_pose_s": "robot",
+    "vision_no_code_ms": "vision",
+    "vision_one_code_ms": "vision",
+    "amcl_update_ms": "amcl",
+    "ros2_added_cpu_pct": "ros2",
+    "view_added_cpu_pct": "view",
+}
+
+
+class HostLoad:
+    """The host's load while a measurement runs: the 1-minute load average at its end
+    (``/proc/loadavg``) and the share of CPU time the hypervisor stole during it, over
+    every CPU (``/proc/stat``, the ``steal`` column). A figure taken beside other work
+    reads high; these say whether it was."""
+
+    def __init__(self) -> None:
+        self._start = self._cpu_jiffies()
+        self.start_load = self._load()
+
+    @staticmethod
+    def _load() -> float:
+        try:
+            with open("/proc/loadavg") as f:
+                return float(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            return math.nan
+
+    @staticmethod
+    def _cpu_jiffies() -> tuple[int, int] | None:
+        """(total, steal) jiffies of all CPUs, or None where /proc/stat is missing."""
+        try:
+            with open("/proc/stat") as f:
+                fields = f.readline().split()
+        except OSError:
+            return None
+        if not fields or fields[0] != "cpu":
+            return None
+        values = [int(v) for v in fields[1:9]]  # user … steal (guest is inside user)
+        return sum(values), values[7] if len(values) > 7 else 0
+
+    def stop(self) -> dict[str, float]:
+        end, load = self._cpu_jiffies(), self._load()
+        steal = math.nan
+        if self._start is not None and end is not None and end[0] > self._start[0]:
+            steal = 100.0 * (end[1] - self._start[1]) / (end[0] - self._start[0])
+        return {"load_1m": load, "load_1m_start": self.start_load, "steal_pct": steal}
+
+
+def measured(
+    out: dict[str, Any], name: str, figures: Callable[[], dict[str, Any]]
+) -> dict[str, Any]:
+    """Run ``figures()``, add them to ``out`` and the host's load meanwhile to
+    ``out["host_load"][name]``."""
+    load = HostLoad()
+    got = figures()
+    out.update(got)
+    out.setdefault("host_load", {})[name] = load.stop()
+    return got
 
 
 def pin_to_one_core() -> int | None:
@@ -112,17 +168,38 @@ def vision_figures(cfg: Any, clock: Callable[[], float]) -> dict[str, float]:
     )
 
 
-def amcl_figures() -> dict[str, float]:
-    from edgeloc.evaluation.bench_amcl import run_benchmark
+def amcl_figures() -> dict[str, Any]:
+    """The AMCL update at 500 particles x 2 lasers x 60 beams (best of 3 passes of 200
+    updates), beside Nav2's own filter through the PyPI ``amcl`` binding where it is
+    installed (the ``bench`` extra; its beam model, one laser: see
+    :func:`~edgeloc.evaluation.bench_amcl.nav2_baseline`)."""
+    from edgeloc.evaluation.bench_amcl import nav2_baseline, run_benchmark
 
-    r = run_benchmark(particles=500, updates=200)
-    return {
+    runs = [run_benchmark(particles=500, updates=200) for _ in range(3)]
+    r = min(runs, key=lambda b: b.ms_per_update)
+    out: dict[str, Any] = {
         "amcl_update_ms": r.ms_per_update,
         "amcl_particles": r.particles,
         "amcl_lasers": r.lasers,
         "amcl_beams_per_laser": r.beams_per_laser,
         "amcl_particles_after_convergence": r.particles_after_convergence,
     }
+    nav2 = nav2_baseline(500, 60)
+    if nav2.get("available"):
+        out["nav2_amcl_update_ms"] = nav2["ms_per_update"]
+        out["nav2_amcl_ns_per_particle_beam"] = nav2["ns_per_particle_beam"]
+        out["nav2_amcl_model"] = nav2["model"]
+    else:
+        out["nav2_amcl_unavailable"] = nav2["reason"]
+    return out
+
+
+def amcl_scaling_figures() -> dict[str, Any]:
+    """ns per particle-beam at 500 … 10000 particles x 30, 60, 120 beams per laser, with
+    Nav2's filter beside each where the binding is installed (about half a minute)."""
+    from edgeloc.evaluation.bench_amcl import scaling
+
+    return {"amcl_scaling": scaling()}
 
 
 # The session-1 tracker: every tracked code decoded in its crop each frame, the full frame
@@ -154,15 +231,22 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
     """The loop's own CPU per simulated second (simulator and rendering excluded), with the
     camera rendering every frame at 30 Hz and both lasers at their device rates, and the
     landmark fixes it made; beside the same for the decode-every-frame tracker
-    (:data:`DECODE_EVERY_FRAME`) run on the very same frames.
+    (:data:`DECODE_EVERY_FRAME`) run on the very same frames. The filterpy import (the
+    robot's warm-up) happens before the run. This is the check beside the robot process's
+    own figure (:func:`~edgeloc.evaluation.bench_robot.robot_child`), which the budget judges.
 
     The baseline pipeline runs inside the loop's vision stage on each frame after ours;
     its CPU is taken out of the loop's figure and its wall time out of the loop's clock
     (so it does not make the loop drop frames), and its result goes nowhere.
     """
+    import importlib
+
     from edgeloc.evaluation.simjob import SimOptions, build
     from edgeloc.runtime.factory import make_vision
+    from edgeloc.runtime.warmup import FUSION_MODULES
 
+    for name in FUSION_MODULES:  # the first fix would import them (~1 s) inside the run
+        importlib.import_module(name)
     run = build(cfg, SimOptions(fusion="gated", camera="always"))
     ours = run.loop.vision
     base = make_vision(cfg)
@@ -229,213 +313,116 @@ def loop_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, float]:
     }
 
 
-def view_figures(cfg: Any, sim_seconds: float = 30.0) -> dict[str, float]:
-    """The live view's CPU with one client reading its stream, beside the loop without it,
-    in the same run: the simulated loop (gated fusion, 30 Hz camera) twice over the same
-    seconds, the view paced by simulated time (``rate_hz`` states and ``thumbnail_hz``
-    thumbnails per simulated second). The view's figure is its thread's CPU clock plus its
-    share of the loop thread (``LiveView.cpu_s``); the loop's, the CPU of its ticks."""
-    import tempfile
+#: the no-code search choices the bench measures in the loop (VisionSettings values)
+_BEFORE = {
+    "search_every": 1,
+    "search_downscale": 1,
+    "search_still_diff": 0,
+    "light_gain_retry": False,
+    "light_fallback_every": 2,
+}
+SEARCH_CHOICES: dict[str, dict[str, int | bool]] = {
+    "before: every frame, threshold retry every 2nd": _BEFORE,
+    "threshold retry every 4th": {**_BEFORE, "light_fallback_every": 4},
+    **{
+        f"brightened, then threshold, every {n}{'nd' if n == 2 else 'th'}": {
+            **_BEFORE,
+            "light_gain_retry": True,
+            "light_fallback_every": n,
+        }
+        for n in (2, 4, 6, 8)
+    },
+    "brightened + threshold every 6th, search every 2nd frame": {
+        **_BEFORE,
+        "light_gain_retry": True,
+        "light_fallback_every": 6,
+        "search_every": 2,
+    },
+    "brightened + threshold every 6th, downscaled x2 search": {
+        **_BEFORE,
+        "light_gain_retry": True,
+        "light_fallback_every": 6,
+        "search_downscale": 2,
+    },
+    "brightened + threshold every 6th, skip still frames": {
+        **_BEFORE,
+        "light_gain_retry": True,
+        "light_fallback_every": 6,
+        "search_still_diff": 24,
+    },
+}
+
+
+def _vision_with(cfg: Any, overrides: dict[str, int | bool]) -> Any:
+    """The configured vision pipeline with some [vision] keys replaced."""
     from dataclasses import replace
 
-    from edgeloc.evaluation.simjob import SimOptions, build
-    from edgeloc.runtime.view.client import ViewClient
-    from edgeloc.runtime.view.server import LiveView
+    from edgeloc.core.depth import CameraModel
+    from edgeloc.core.vision import VisionPipeline, VisionSettings
+    from edgeloc.runtime.factory import T_base_camera, site_key
+    from edgeloc.runtime.settings.robot import CameraSettings
+    from edgeloc.runtime.settings.runtime import LandmarkSettings
 
-    def run_loop(with_view: bool, seconds: float = sim_seconds) -> dict[str, float]:
-        run = build(cfg, SimOptions(fusion="gated", camera="always"))
-        view = client = None
-        if with_view:
-            settings = replace(cfg.view, enabled=True, bind="127.0.0.1", port=0, token="")
-            view = LiveView(
-                settings,
-                run.stack.amcl.grid,
-                run.loop.pose_requests,
-                state_dir=Path(tempfile.gettempdir()),
-                clock=run.clock.now,
-            )
-            run.loop.observers.append(view)
-            client = ViewClient(view.port)
-            while not view.viewers:
-                time.sleep(0.01)
-        tick_cpu = 0.0
-        try:
-            while run.scenario.now < seconds and not run.scenario.route_done:
-                t0 = time.thread_time()
-                run.loop.tick()
-                tick_cpu += time.thread_time() - t0
-                run.loop.rate.wait()
-            now = run.scenario.now
-            view_cpu = view.cpu_s() if view is not None else 0.0
-        finally:
-            run.loop.close()  # closes the view
-            if client is not None:
-                client.close()
-        out = {"loop_pct": 100.0 * tick_cpu / now, "view_pct": 100.0 * view_cpu / now}
-        if client is not None:
-            out |= {
-                "states": client.counts["state"],
-                "thumbs": client.counts["thumb"],
-                "kb_per_s": client.bytes / 1024 / now,
-            }
-        return out
+    return VisionPipeline(
+        replace(cfg.get(VisionSettings), **overrides),
+        CameraModel.from_settings(cfg.get(CameraSettings)),
+        T_base_camera(cfg),
+        site_key=site_key(cfg),
+        require_signed=cfg.get(LandmarkSettings).require_signed,
+    )
 
+
+def search_choice_figures(cfg: Any, sim_seconds: float = 60.0) -> dict[str, Any]:
+    """Landmark fixes per minute against vision CPU for each way of searching while no
+    code is tracked (:data:`SEARCH_CHOICES`, and the configured default), every one run
+    on the very frames the simulated loop processes (gated fusion, camera at 30 Hz; the
+    loop's own pipeline decides, the others only count). Order rotates per frame, so no
+    choice always sees a frame first."""
     import importlib
 
+    from edgeloc.core.vision import VisionSettings
+    from edgeloc.evaluation.simjob import SimOptions, build
     from edgeloc.runtime.warmup import FUSION_MODULES
 
-    for name in FUSION_MODULES:  # the first fix would import them inside the first run
+    for name in FUSION_MODULES:
         importlib.import_module(name)
-    without, with_view = run_loop(False), run_loop(True)
-    return {
-        "view_added_cpu_pct": with_view["view_pct"],
-        "view_baseline_loop_cpu_pct": without["loop_pct"],
-        "view_loop_cpu_pct": with_view["loop_pct"],  # its ticks, the view's copying included
-        "view_client_states": with_view["states"],
-        "view_client_thumbs": with_view["thumbs"],
-        "view_client_kb_per_s": with_view["kb_per_s"],
-    }
+    run = build(cfg, SimOptions(fusion="gated", camera="always"))
+    default = cfg.get(VisionSettings)
+    keys = tuple(_BEFORE)
+    choices: dict[str, dict[str, int | bool]] = {"default": {}, **SEARCH_CHOICES}
+    pipes = {name: _vision_with(cfg, over) for name, over in choices.items()}
+    counts = {name: _FixCount() for name in pipes}
+    ours = run.loop.vision
+    process = ours.process
+    names = list(pipes)
 
+    def every(*args: Any, **kwargs: Any) -> Any:
+        first = counts["default"].frames % len(names)
+        for name in names[first:] + names[:first]:
+            t0 = time.process_time()
+            result = pipes[name].process(*args, **kwargs)
+            counts[name].add(result, time.process_time() - t0)
+        return process(*args, **kwargs)
 
-# A router (as rmw_zenohd) with one subscriber to every topic of the domain, in a child
-# process so that the receiving side's CPU is not counted; prints the samples it got.
-_ROS2_GRAPH = r"""
-import json, sys, zenoh
-conf = zenoh.Config()
-for path, value in (("mode", "router"), ("listen/endpoints", [f"tcp/127.0.0.1:{sys.argv[1]}"]),
-                    ("scouting/multicast/enabled", False), ("timestamping/enabled", True)):
-    conf.insert_json5(path, json.dumps(value))
-session = zenoh.open(conf)
-counts = {}
-def on(sample):
-    topic = str(sample.key_expr).split("/")[-3]
-    counts[topic] = counts.get(topic, 0) + 1
-sub = session.declare_subscriber(sys.argv[2] + "/**", on)
-print("ready", flush=True)
-sys.stdin.read()
-sub.undeclare()
-session.close()
-print(json.dumps(counts), flush=True)
-"""
-
-
-_ZENOH_THREAD = re.compile(r"(app|acc|tx|rx|net)-\d+")  # zenoh's runtime threads
-
-
-def _thread_cpu_ns() -> dict[int, tuple[str, int]]:
-    """Name and CPU time (ns, ``/proc`` schedstat) of each thread of this process."""
-    out: dict[int, tuple[str, int]] = {}
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            with open(f"/proc/self/task/{tid}/comm") as comm:
-                name = comm.read().strip()
-            with open(f"/proc/self/task/{tid}/schedstat") as stat:
-                out[int(tid)] = (name, int(stat.read().split()[0]))
-        except (OSError, ValueError, IndexError):
-            continue  # the thread has just ended
-    return out
-
-
-def ros2_figures(cfg: Any, sim_seconds: float = 20.0) -> dict[str, float]:
-    """The ROS 2 interface's CPU at 10 Hz pose + 2 Hz particles, beside the loop without it,
-    in the same run: the simulated loop (gated fusion, camera near landmarks) paced at real
-    time over the same simulated seconds twice, the second time with the node publishing to
-    a router and subscriber in a child process (whose CPU is not ours). The figure is, per
-    second, the CPU of the interface's threads (the node's thread and Zenoh's, from
-    ``/proc``) plus the node's ``observe`` on the loop thread; beside it, the loop's own
-    ticks without the interface."""
-    import socket
-    from dataclasses import replace
-
-    from edgeloc.evaluation.simjob import SimOptions, build
-    from edgeloc.runtime.ros2 import Ros2Settings, make_node
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    settings = replace(
-        cfg.get(Ros2Settings),
-        enabled=True,
-        pose_rate_hz=10.0,
-        particles_rate_hz=2.0,
-        connect=(f"tcp/127.0.0.1:{port}",),
-        listen=("tcp/127.0.0.1:0",),
-    )
-    graph = subprocess.Popen(
-        [sys.executable, "-c", _ROS2_GRAPH, str(port), str(settings.domain_id)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-
-    def run_loop(with_node: bool) -> dict[str, float]:
-        run = build(cfg, SimOptions(fusion="gated", camera="landmarks"))
-        existing = set(_thread_cpu_ns())
-        node, observe_cpu = None, [0.0]
-        if with_node:
-            node = make_node(settings, run.stack.amcl.grid, run.loop.pose_requests)
-            node.ready.wait(10.0)
-            observe = node.observe
-
-            def timed(view: Any) -> None:
-                t0 = time.thread_time()
-                observe(view)
-                observe_cpu[0] += time.thread_time() - t0
-
-            node.observe = timed
-            run.loop.observers.append(node)
-        ticks, tick_cpu = 0, 0.0
-        threads0, wall0 = _thread_cpu_ns(), time.monotonic()
-        try:
-            while run.scenario.now < sim_seconds and not run.scenario.route_done:
-                t0 = time.thread_time()
-                run.loop.tick()
-                tick_cpu += time.thread_time() - t0
-                ticks += 1
-                run.loop.rate.wait()  # the simulator's share of this thread
-                ahead = run.scenario.now - (time.monotonic() - wall0)
-                if ahead > 0:
-                    time.sleep(ahead)
-            wall = time.monotonic() - wall0
-            threads1 = _thread_cpu_ns()
-            dropped = node.counters.dropped if node is not None else 0
-        finally:
-            run.loop.close()  # closes the node
-        interface_ns = sum(
-            ns - threads0.get(tid, (name, 0))[1]
-            for tid, (name, ns) in threads1.items()
-            if tid not in existing or _ZENOH_THREAD.fullmatch(name)
-        )
-        return {
-            "wall": wall,
-            "loop_pct": 100.0 * (tick_cpu - observe_cpu[0]) / wall,
-            "threads_pct": 100.0 * interface_ns * 1e-9 / wall,
-            "observe_pct": 100.0 * observe_cpu[0] / wall,
-            "observe_us": 1e6 * observe_cpu[0] / max(ticks, 1),
-            "dropped": dropped,
+    ours.process = every
+    while run.scenario.now < sim_seconds and not run.scenario.route_done:
+        run.loop.tick()
+        run.loop.rate.wait()
+    now = run.scenario.now
+    run.loop.close()
+    rows = {}
+    for name, c in counts.items():
+        settings = {k: getattr(pipes[name].params, k) for k in keys}
+        rows[name] = {
+            "fixes_per_min": 60.0 * c.fixes / now,
+            "passages": c.passages,
+            "codes": len(c.last_fixed),
+            "ms_per_frame": 1000.0 * c.cpu_s / max(c.frames, 1),
+            "cpu_pct": 100.0 * c.cpu_s / now,
+            "is_default": all(getattr(default, k) == v for k, v in settings.items()),
+            **settings,
         }
-
-    try:
-        assert graph.stdout is not None and graph.stdout.readline().strip() == "ready"
-        without, with_node = run_loop(False), run_loop(True)
-        received, _ = graph.communicate("", timeout=30.0)
-    finally:
-        if graph.poll() is None:
-            graph.kill()
-            graph.wait()
-    counts = json.loads(received.strip().splitlines()[-1])
-    return {
-        "ros2_added_cpu_pct": with_node["threads_pct"] + with_node["observe_pct"],
-        "ros2_threads_cpu_pct": with_node["threads_pct"],
-        "ros2_observe_us_per_tick": with_node["observe_us"],
-        "ros2_baseline_loop_cpu_pct": without["loop_pct"],
-        "ros2_loop_cpu_pct": with_node["loop_pct"],  # the observe share taken out
-        "ros2_seconds": with_node["wall"],
-        "ros2_samples_received": sum(counts.values()),
-        "ros2_amcl_pose_received": counts.get("amcl_pose", 0),
-        "ros2_particle_clouds_received": counts.get("particle_cloud", 0),
-        "ros2_dropped": with_node["dropped"],
-    }
+    return {"search_choices": rows, "search_choices_sim_seconds": now}
 
 
 _CHILD = r"""
@@ -487,265 +474,31 @@ def process_figures(sim_seconds: float = 20.0) -> dict[str, float]:
     }
 
 
-# ----------------------------------------------------------------- the robot process alone
-
-
-def record_inputs(cfg: Any, directory: Path, sim_seconds: float) -> dict[str, Any]:
-    """Run the simulated loop for ``sim_seconds`` and write what its devices delivered to
-    ``directory``: the map (map_server YAML + PGM), odometry and scans (pickle), camera
-    frames (raw bytes, one after another, never all in memory). The robot-only child
-    replays these without importing the simulator."""
-    import pickle
-    from dataclasses import replace
-
-    from edgeloc.core.map import OccupancyMap
-    from edgeloc.evaluation.simjob import SimOptions, build
-    from edgeloc.formats.map_files import save_map
-    from edgeloc.sim.floorplan import rasterize
-
-    directory.mkdir(parents=True, exist_ok=True)
-    run = build(cfg, SimOptions(fusion="gated", camera="always"))
-    grid = rasterize(run.scenario.map_world)
-    save_map(OccupancyMap(grid.cells, grid.resolution, grid.origin), directory / "map.yaml")
-    start = [float(v) for v in run.scenario.true_pose]
-    small: dict[str, list[Any]] = {"base": [], **{d.name: [] for d in run.loop.lasers}}
-    frames_meta: list[tuple[float, bool | None, tuple[int, ...], tuple[int, ...], str]] = []
-    with (directory / "frames.bin").open("wb") as out:
-
-        def recorder(device: Any) -> Callable[[], list[Any]]:
-            original = device.poll
-
-            def poll() -> list[Any]:
-                got = original()
-                if device.name == "camera":
-                    for f in got:
-                        out.write(np.ascontiguousarray(f.rgb).tobytes())
-                        out.write(np.ascontiguousarray(f.depth).tobytes())
-                        meta = (f.t, f.depth_registered, f.rgb.shape, f.depth.shape)
-                        frames_meta.append((*meta, f.depth.dtype.str))
-                    return [replace(f, truth=None) for f in got]
-                small[device.name].extend(got)
-                return got
-
-            return poll
-
-        for dev in (run.loop.base, *run.loop.lasers, run.loop.camera):
-            dev.poll = recorder(dev)
-        while run.scenario.now < sim_seconds:
-            run.loop.tick()
-            run.loop.rate.wait()
-        end = run.scenario.now
-        run.loop.close()
-    inputs = {"start": start, "end": end, "frames": frames_meta, "samples": small}
-    with (directory / "inputs.pickle").open("wb") as f:
-        pickle.dump(inputs, f)
-    return {"frames": len(frames_meta), "sim_seconds": end}
-
-
-def _status_kb(field_name: str) -> int:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(field_name + ":"):
-                return int(line.split()[1])
-    return 0
-
-
-class _Recorded:
-    """A device that hands back, as their time comes, the samples a recording holds;
-    frames are read from the recording's file as they are due (as a driver allocates)."""
-
-    def __init__(self, name: str, clock: Any, samples: list[Any], reader: Any = None) -> None:
-        self.name = name
-        self.clock = clock
-        self.samples = samples
-        self.reader = reader
-        self.next = 0
-
-    def poll(self) -> list[Any]:
-        now = self.clock.now()
-        out = []
-        while self.next < len(self.samples) and self.samples[self.next][0] <= now + 1e-9:
-            item = self.samples[self.next]
-            out.append(self.reader(self.next) if self.reader else item[1])
-            self.next += 1
-        return out
-
-    def hold(self, reason: str) -> None:
-        """The base's safety stop (a recording has no wheels to stop)."""
-
-    def release(self) -> None:
-        """Counterpart of :meth:`hold`."""
-
-    def close(self) -> None:
-        """Nothing to release: the recording's file belongs to the caller."""
-
-
-def robot_child(directory: str, spawned: float | None = None) -> dict[str, Any]:
-    """What ``edgeloc run`` holds, fed from a recording (see :func:`record_inputs`):
-    config, map, AMCL with the fusion policy, the vision pipeline, every driver module
-    and the device adapters, supervision, the loop. Prints nothing; returns the figures
-    (peak and current RSS at each stage, start-up to the first pose, loop CPU).
-    ``spawned`` is the wall-clock time the parent started this process, so start-up
-    includes the interpreter."""
-    t0 = time.monotonic() if spawned is None else time.monotonic() - (time.time() - spawned)
-    stages: dict[str, float] = {"python": _status_kb("VmRSS") / 1024}
-    import pickle
-
-    import numpy as np
-
-    from edgeloc.clock import SimClock
-    from edgeloc.runtime import config
-
-    stages["numpy"] = _status_kb("VmRSS") / 1024
-    import cv2  # noqa: F401
-    import zxingcpp  # noqa: F401
-
-    stages["cv2_zxing"] = _status_kb("VmRSS") / 1024
-    # the modules `edgeloc run` imports with every device enabled
-    import edgeloc.drivers.atrv_base
-    import edgeloc.drivers.hokuyo_urg
-    import edgeloc.drivers.kinect
-    import edgeloc.drivers.sick_lms200  # noqa: F401
-    from edgeloc.formats.map_files import load_map
-    from edgeloc.runtime.devices import BaseControl
-    from edgeloc.runtime.factory import make_localizer, make_robot_fusion, make_vision
-    from edgeloc.runtime.loop import Loop
-    from edgeloc.runtime.messages import FrameSample
-    from edgeloc.runtime.supervisor import Supervised
-
-    stages["imports"] = _status_kb("VmRSS") / 1024
-    d = Path(directory)
-    cfg = config.load(None)
-    with (d / "inputs.pickle").open("rb") as f:
-        inputs = pickle.load(f)
-    grid = load_map(d / "map.yaml")
-    rng = np.random.default_rng(cfg.loop.seed)
-    stages["map"] = _status_kb("VmRSS") / 1024
-    # as `edgeloc run`: filterpy (which loads scipy) imports on a worker thread
-    fusion, warm = make_robot_fusion(cfg, rng)
-    stages["fusion"] = _status_kb("VmRSS") / 1024
-    stack = make_localizer(cfg, grid, rng, fusion)
-    stack.set_pose(inputs["start"])
-    stages["amcl"] = _status_kb("VmRSS") / 1024
-    stages["hwm_before_run"] = _status_kb("VmHWM") / 1024
-    vision = make_vision(cfg)
-    stages["vision"] = _status_kb("VmRSS") / 1024
-    clock = SimClock()
-    frames_file = (d / "frames.bin").open("rb")
-    meta = inputs["frames"]
-    sizes = [
-        (int(np.prod(rgb_shape)), int(np.prod(dshape)) * np.dtype(dt).itemsize)
-        for _, _, rgb_shape, dshape, dt in meta
-    ]
-    offsets = np.concatenate([[0], np.cumsum([a + b for a, b in sizes])])
-
-    def read_frame(i: int) -> Any:
-        t, registered, rgb_shape, dshape, dt = meta[i]
-        frames_file.seek(int(offsets[i]))
-        rgb = np.frombuffer(frames_file.read(sizes[i][0]), np.uint8).reshape(rgb_shape)
-        depth = np.frombuffer(frames_file.read(sizes[i][1]), dt).reshape(dshape)
-        return FrameSample(t, rgb, depth, registered)
-
-    def supervised(name: str, device: Any) -> Supervised:
-        return Supervised(name, lambda: device, clock, stale_after_s=cfg.loop.device_stale_s)
-
-    samples = inputs["samples"]
-    base = supervised("base", _Recorded("base", clock, [(s.t, s) for s in samples["base"]]))
-    lasers = [
-        supervised(n, _Recorded(n, clock, [(s.t, s) for s in v]))
-        for n, v in samples.items()
-        if n != "base"
-    ]
-    camera = supervised(
-        "camera", _Recorded("camera", clock, [(m[0], None) for m in meta], read_frame)
-    )
-
-    loop = Loop(
-        clock,
-        stack,
-        cfg.loop,
-        base=base,
-        base_control=BaseControl(base),
-        lasers=lasers,
-        camera=camera,
-        vision=vision,
-    )
-    loop.tick()
-    first_pose_s = time.monotonic() - t0
-    stages["first_tick"] = _status_kb("VmRSS") / 1024
-    cpu0 = time.process_time()
-    while clock.now() < inputs["end"]:
-        loop.tick()
-        loop.rate.wait()
-    cpu = time.process_time() - cpu0
-    # the peak must include the Kalman filter's modules, however fast the run was
-    if warm is not None:
-        warm.wait(120.0)
-    stages["warm_imports"] = _status_kb("VmRSS") / 1024
-    summary = loop.summary()
-    loop.close()
-    frames_file.close()
-    stages["after_run"] = _status_kb("VmRSS") / 1024
-    return {
-        "robot_rss_mb": _status_kb("VmRSS") / 1024,
-        "robot_hwm_mb": _status_kb("VmHWM") / 1024,
-        "robot_rss_stages_mb": stages,
-        "robot_first_pose_s": first_pose_s,
-        "robot_loop_cpu_share": cpu / max(clock.now(), 1e-9),
-        "robot_camera_frames": summary["camera_frames"],
-        "robot_fixes_deferred": fusion.deferred if fusion is not None else 0,
-        "robot_fusion_ready": warm is not None and warm.ready(),
-        # the config loader's [sim] sections import these (parameter classes, no world)
-        "robot_sim_modules": sorted(m for m in sys.modules if m.startswith("edgeloc.sim")),
-        "robot_modules": len(sys.modules),
-    }
-
-
-def robot_figures(cfg: Any, sim_seconds: float = 10.0) -> dict[str, Any]:
-    """Peak and current RSS of the robot process without the simulator: the inputs are
-    recorded here first, then a fresh child (:func:`robot_child`) runs the real runtime
-    on them. ``robot_sim_modules`` lists the simulator modules the child still holds: the
-    configuration loader imports the ``[sim]`` parameter classes (no world is built)."""
-    import shutil
-    import tempfile
-
-    tmp = Path(tempfile.mkdtemp(prefix="edgeloc-bench-"))
-    try:
-        rec = record_inputs(cfg, tmp, sim_seconds)
-        figures = run_robot_child(tmp)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    figures["robot_recorded_frames"] = rec["frames"]
-    return figures
-
-
-def run_robot_child(directory: Path) -> dict[str, Any]:
-    """:func:`robot_child` in a fresh interpreter (nothing imported by this one counts)."""
-    args = ["-m", "edgeloc.evaluation.bench", "robot-child", str(directory), repr(time.time())]
-    out = subprocess.run(
-        [sys.executable, *args],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def run_bench(cfg: Any, quick: bool = False) -> dict[str, Any]:
+def run_bench(cfg: Any, quick: bool = False, amcl_scaling: bool | None = None) -> dict[str, Any]:
+    """Every figure; ``out["host_load"]`` holds the host's load during each measurement
+    (:class:`HostLoad`), keyed as :data:`BUDGET_MEASUREMENT` names them. The AMCL scaling
+    table (about half a minute) runs unless ``quick`` (or ``amcl_scaling`` says)."""
+    amcl_scaling = not quick if amcl_scaling is None else amcl_scaling
     cpu = pin_to_one_core()
     clock = time.process_time
     out: dict[str, Any] = {"pinned_cpu": cpu, "atom_slowdown_assumed": ATOM_SLOWDOWN}
-    out.update(vision_figures(cfg, clock))
-    out.update(amcl_figures())
-    out.update(loop_figures(cfg, 20.0 if quick else 60.0))
-    out.update(ros2_figures(cfg, 8.0 if quick else 20.0))
-    out.update(view_figures(cfg, 10.0 if quick else 30.0))
+    measured(out, "vision", lambda: vision_figures(cfg, clock))
+    measured(out, "amcl", amcl_figures)
+    if amcl_scaling:
+        measured(out, "amcl_scaling", amcl_scaling_figures)
+    measured(out, "loop", lambda: loop_figures(cfg, 20.0 if quick else 60.0))
+    measured(out, "search_choices", lambda: search_choice_figures(cfg, 20.0 if quick else 60.0))
+    from edgeloc.evaluation.bench_outputs import ros2_figures, view_figures
+    from edgeloc.evaluation.bench_robot import robot_figures
+
+    measured(out, "ros2", lambda: ros2_figures(cfg, 8.0 if quick else 20.0))
+    measured(out, "view", lambda: view_figures(cfg, 10.0 if quick else 30.0))
     from edgeloc.evaluation.bench_record import recording_figures
 
-    out.update(recording_figures(cfg, 10.0 if quick else 30.0))
-    out.update(process_figures(10.0 if quick else 20.0))
-    out.update(robot_figures(cfg, 5.0 if quick else 10.0))
-    out.update(_driver_figures())
+    measured(out, "record", lambda: recording_figures(cfg, 10.0 if quick else 30.0))
+    measured(out, "process", lambda: process_figures(10.0 if quick else 20.0))
+    measured(out, "robot", lambda: robot_figures(cfg, 15.0 if quick else 65.0))
+    measured(out, "drivers", _driver_figures)
     out["budgets"] = BUDGETS
     return out
 
@@ -773,9 +526,14 @@ ROWS: tuple[tuple[str, str, str, str, str | None], ...] = (
      "paper_one_code_ms", "vision_one_code_ms"),
     ("image -> robot pose, full frame (ms)", "one_code_full_frame_ms", "paper pipeline",
      "paper_one_code_ms", None),
-    ("AMCL update, 500 p, 2x60 beams (ms)", "amcl_update_ms", "", "", "amcl_update_ms"),
+    ("AMCL update, 500 p, 2x60 beams (ms)", "amcl_update_ms", "Nav2 (beam, 1x60)",
+     "nav2_amcl_update_ms", "amcl_update_ms"),
+    ("whole loop, robot process", "robot_loop_cpu_share", "sim-subtracted", "loop_cpu_share",
+     "loop_cpu_share"),
     ("whole loop, share of one core", "loop_cpu_share", "decode every frame",
-     "baseline_loop_cpu_share", "loop_cpu_share"),
+     "baseline_loop_cpu_share", None),
+    ("landmark fixes per minute, robot", "robot_fixes_per_min", "sim loop", "loop_fixes_per_min",
+     None),
     ("loop vision per frame (ms)", "loop_vision_ms_per_frame", "decode every frame",
      "baseline_loop_vision_ms_per_frame", None),
     ("landmark fixes per minute", "loop_fixes_per_min", "decode every frame",
@@ -821,24 +579,28 @@ def table(r: dict[str, Any]) -> str:
         verdict = ""
         if budget is not None:
             ok = verdicts.get(budget)
-            verdict = f"<= {BUDGETS[budget]:g} {'ok' if ok else 'MISSED'}"
+            verdict = f"<= {BUDGETS[budget]:g} {'ok' if ok else 'MISSED'}{_load_note(r, budget)}"
         lines.append(
             f"{name:<37} {ours:9.3f}  {base_name:<18} {base_text:>9} {ratio:>7}  {verdict}"
         )
     b = BUDGETS
-    share = r["loop_cpu_share"]
+    share = r.get("robot_loop_cpu_share", r["loop_cpu_share"])
     rss = r.get("robot_hwm_mb", r["rss_mb"])
     start = r.get("robot_first_pose_s", r["startup_to_first_pose_s"])
     lines += [
         "",
         f"budgets (one Atom core assumed {ATOM_SLOWDOWN:g}x slower than one core here):",
         f"  whole loop {share * 100:.1f} % of one core (budget "
-        f"{b['loop_cpu_share'] * 100:.0f} %) = {share * ATOM_SLOWDOWN * 100:.0f} % of an Atom core",
+        f"{b['loop_cpu_share'] * 100:.0f} %) = {share * ATOM_SLOWDOWN * 100:.0f} % of an Atom "
+        f"core{_load_note(r, 'loop_cpu_share')}",
         f"  robot process: {rss:.0f} MB peak RSS (budget {b['rss_mb']:.0f}), start-up to "
-        f"the first pose {start:.2f} s (budget {b['startup_to_first_pose_s']:.0f} s)",
+        f"the first pose {start:.2f} s (budget {b['startup_to_first_pose_s']:g} s)"
+        f"{_load_note(r, 'rss_mb')}",
         f"  vision {r['no_code_ms']:.2f} ms no code (budget {b['vision_no_code_ms']}),"
-        f" {r['one_code_tracking_ms']:.2f} ms one code (budget {b['vision_one_code_ms']}),"
-        f" AMCL {r['amcl_update_ms']:.2f} ms (budget {b['amcl_update_ms']})",
+        f" {r['one_code_tracking_ms']:.2f} ms one code (budget {b['vision_one_code_ms']})"
+        f"{_load_note(r, 'vision_no_code_ms')}",
+        f"  AMCL {r['amcl_update_ms']:.2f} ms (budget {b['amcl_update_ms']})"
+        f"{_load_note(r, 'amcl_update_ms')}",
         f"  KLD: {r['amcl_particles_after_convergence']} particles when converged "
         "(min 100, max 2000)",
     ]
@@ -851,12 +613,84 @@ def table(r: dict[str, Any]) -> str:
             steps.append(f"{k} {v - prev:+.0f}")
             prev = v
         lines.append(f"  robot RSS by stage (MB): {', '.join(steps)}")
+    per_tick = [
+        (k[len("robot_stage_") : -len("_ms_per_tick")], v)
+        for k, v in r.items()
+        if k.startswith("robot_stage_") and k.endswith("_ms_per_tick")
+    ]
+    if per_tick:
+        parts = [f"{name} {v:.3f}" for name, v in per_tick]
+        if "robot_unstaged_ms_per_tick" in r:
+            parts.append(f"status/record/other {r['robot_unstaged_ms_per_tick']:.3f}")
+        means = [
+            f"{k[len('robot_stage_') : -len('_mean_ms')]} {v:.3f}"
+            for k, v in r.items()
+            if k.startswith("robot_stage_") and k.endswith("_mean_ms")
+        ]
+        lines += [
+            f"  robot loop, ms per tick over {r.get('robot_measured_s', 0):.0f} s after the "
+            f"warm-up: {', '.join(parts)}",
+            f"  robot loop, mean ms per call: {', '.join(means)}",
+        ]
+    if "amcl_scaling" in r:
+        lines += ["", scaling_table(r)]
+    if "search_choices" in r:
+        lines += ["", search_choice_table(r)]
     return "\n".join(lines)
+
+
+def _load_note(r: dict[str, Any], budget: str) -> str:
+    """`` [load 0.4, steal 0.1 %]``: the host's load while the budget's figure was taken."""
+    load = r.get("host_load", {}).get(BUDGET_MEASUREMENT.get(budget, ""))
+    if not load:
+        return ""
+    return f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]"
+
+
+def scaling_table(r: dict[str, Any]) -> str:
+    """The AMCL update over particle counts and beams per laser, ns per particle-beam,
+    Nav2's filter beside it where measured."""
+    load = r.get("host_load", {}).get("amcl_scaling")
+    note = f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]" if load else ""
+    out = [
+        f"AMCL scaling (2 lasers; Nav2: its beam model, 1 laser){note}",
+        f"{'particles':>9} {'beams/laser':>11} {'ms/update':>10} {'ns/particle-beam':>17}"
+        f" {'Nav2 ms':>9} {'Nav2 ns/pb':>11}",
+    ]
+    for row in r["amcl_scaling"]:
+        nav2 = (
+            f" {row['nav2_ms_per_update']:9.2f} {row['nav2_ns_per_particle_beam']:11.0f}"
+            if "nav2_ms_per_update" in row
+            else ""
+        )
+        out.append(
+            f"{row['particles']:>9} {row['beams_per_laser']:>11} {row['ms_per_update']:10.3f}"
+            f" {row['ns_per_particle_beam']:17.2f}{nav2}"
+        )
+    return "\n".join(out)
+
+
+def search_choice_table(r: dict[str, Any]) -> str:
+    """Fixes per minute against vision CPU for each no-code search choice."""
+    load = r.get("host_load", {}).get("search_choices")
+    note = f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]" if load else ""
+    out = [
+        f"no-code search choices, one loop run of {r['search_choices_sim_seconds']:.0f} s{note}",
+        f"{'choice':<44} {'fixes/min':>9} {'passages':>8} {'codes':>5} {'ms/frame':>8}"
+        f" {'% core':>6}",
+    ]
+    for name, row in r["search_choices"].items():
+        mark = " *" if row["is_default"] and name != "default" else ""
+        out.append(
+            f"{name + mark:<44} {row['fixes_per_min']:9.1f} {row['passages']:8d}"
+            f" {row['codes']:5d} {row['ms_per_frame']:8.3f} {row['cpu_pct']:6.2f}"
+        )
+    return "\n".join(out)
 
 
 def within_budget(r: dict[str, Any]) -> dict[str, bool]:
     measured = {
-        "loop_cpu_share": r["loop_cpu_share"],
+        "loop_cpu_share": r.get("robot_loop_cpu_share", r["loop_cpu_share"]),  # the robot's
         "rss_mb": r.get("robot_hwm_mb", r["rss_mb"]),  # the robot's own process
         "startup_to_first_pose_s": r.get("robot_first_pose_s", r["startup_to_first_pose_s"]),
         "vision_no_code_ms": r["no_code_ms"],
@@ -866,8 +700,3 @@ def within_budget(r: dict[str, Any]) -> dict[str, bool]:
         "view_added_cpu_pct": r.get("view_added_cpu_pct", math.inf),
     }
     return {k: v <= BUDGETS[k] for k, v in measured.items()}
-
-
-if __name__ == "__main__":  # the robot-only child of robot_figures
-    if len(sys.argv) == 4 and sys.argv[1] == "robot-child":
-        sys.stdout.write(json.dumps(robot_child(sys.argv[2], float(sys.argv[3]))) + "\n")

@@ -17,7 +17,7 @@ from typing import Any
 
 
 def recording_figures(cfg: Any, sim_seconds: float) -> dict[str, float]:
-    from edgeloc.evaluation.bench import _thread_cpu_ns
+    from edgeloc.evaluation.bench_outputs import _thread_cpu_ns
     from edgeloc.evaluation.simjob import SimOptions, build
     from edgeloc.runtime.record import RecordSettings, make_recorder
 

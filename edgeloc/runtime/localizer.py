@@ -16,8 +16,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from edgeloc.core.amcl import Amcl, AmclSettings
-from edgeloc.core.geometry import se2_between, se2_compose, se2_inverse
+from edgeloc.core.amcl import Amcl, AmclSettings, pose_between, pose_compose
+from edgeloc.core.geometry import se2_compose, se2_inverse
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.sensor_model import RangeScan
 from edgeloc.runtime.messages import OdomSample, ScanSample
@@ -81,12 +81,12 @@ class OdometryGuard:
     def __call__(self, t: float, raw: np.ndarray) -> np.ndarray:
         raw = np.asarray(raw, dtype=np.float64)
         if self._raw is None or self._t is None or self._guarded is None:
-            guarded = se2_compose(self.offset, raw)
+            guarded = pose_compose(self.offset, raw)
         else:
-            step = se2_between(self._raw, raw)
+            step = pose_between(self._raw, raw)
             dt = t - self._t
             if not self.check.enabled or self.plausible(step, dt):
-                guarded = se2_compose(self.offset, raw)
+                guarded = pose_compose(self.offset, raw)
                 self._step, self._step_dt = step, dt
             else:
                 self.jumps += 1

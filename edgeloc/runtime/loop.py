@@ -14,7 +14,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -156,8 +156,13 @@ class Loop:
 
     # ------------------------------------------------------------------ one tick
 
+    def _stage(self, name: str) -> AbstractContextManager[None]:
+        if self.stage_hook is None:
+            return self.timer.stage(name)
+        return self._hooked_stage(name)
+
     @contextmanager
-    def _stage(self, name: str) -> Iterator[None]:
+    def _hooked_stage(self, name: str) -> Iterator[None]:
         with self.timer.stage(name):
             if self.stage_hook is not None:
                 self.stage_hook(name)
@@ -298,8 +303,10 @@ class Loop:
 
     def _status(self, now: float) -> dict[str, Any]:
         devices = self.devices()
-        missing = sorted(n for n, d in devices.items() if d.health.state is not DeviceState.UP)
-        laser_up = any(d.health.state is DeviceState.UP for d in self.lasers)
+        # Each device's state, not its whole health: that is all a tick's record shows.
+        states = {n: d.health.state for n, d in devices.items()}
+        missing = sorted(n for n, state in states.items() if state is not DeviceState.UP)
+        laser_up = any(states[d.name] is DeviceState.UP for d in self.lasers)
         # Until the first correction, the start (with its initial pose) counts as one, so a
         # loop that just started is not stale before its first scan could arrive.
         since = self.started if self.last_correction is None else self.last_correction
@@ -317,9 +324,7 @@ class Loop:
         elif lost:
             summary = "lost: searching"
         elif missing:
-            summary = "degraded: " + ", ".join(
-                f"{n} {devices[n].health.state.value}" for n in missing
-            )
+            summary = "degraded: " + ", ".join(f"{n} {states[n].value}" for n in missing)
         else:
             summary = "ok"
         if fresh and not laser_up and self.lasers:
@@ -328,8 +333,9 @@ class Loop:
             "summary": summary,
             "localized": fresh and not lost,
             "fresh": fresh,
-            "devices": {n: d.health.as_dict() for n, d in devices.items()},
+            "devices": {n: state.value for n, state in states.items()},
             "stack": stack,
+            "health": {n: d.health.faults() for n, d in devices.items()},
         }
 
     def _safety(self, now: float, status: dict[str, Any]) -> None:
@@ -351,13 +357,14 @@ class Loop:
         self, now: float, pose: np.ndarray, cov: np.ndarray, status: dict[str, Any]
     ) -> dict[str, Any]:
         fix = self.last_fix
+        x, y, yaw = np.asarray(pose, dtype=float).tolist()
         return {
             "t": round(now, 4),
-            "pose": [float(pose[0]), float(pose[1]), float(pose[2])],
+            "pose": [x, y, yaw],
             "cov": np.asarray(cov, dtype=float).round(8).tolist(),
             "status": status["summary"],
             "localized": status["localized"],
-            "devices": {n: d["state"] for n, d in status["devices"].items()},
+            "devices": status["devices"],
             "fix": None
             if fix is None
             else {"pose": [float(fix.x), float(fix.y), float(fix.yaw)], "codes": len(fix.payloads)},
@@ -365,7 +372,7 @@ class Loop:
             "timing_ms": self.timer.last_ms(),
             "overruns": self.rate.overruns,
             "counters": self.counters_view(status["stack"]),
-            "health": {n: d.health.faults() for n, d in self.devices().items()},
+            "health": status["health"],
         }
 
     def counters_view(self, stack: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from edgeloc.clock import Clock
@@ -60,6 +59,31 @@ class StageStats:
         return 1e3 * self.total_s / self.count if self.count else 0.0
 
 
+class _Timing:
+    """One stage being timed: a plain context manager (a generator-based one costs a few
+    microseconds per stage, a dozen stages a tick)."""
+
+    __slots__ = ("name", "t0", "timer")
+
+    def __init__(self, timer: StageTimer, name: str) -> None:
+        self.timer = timer
+        self.name = name
+        self.t0 = 0.0
+
+    def __enter__(self) -> None:
+        self.t0 = self.timer.perf()
+
+    def __exit__(self, *exc: object) -> None:
+        dt = self.timer.perf() - self.t0
+        s = self.timer.stages.get(self.name)
+        if s is None:
+            s = self.timer.stages[self.name] = StageStats()
+        s.count += 1
+        s.total_s += dt
+        s.last_s = dt
+        s.max_s = max(s.max_s, dt)
+
+
 @dataclass
 class StageTimer:
     """Wall time per named stage (perf_counter: real cost even in simulated time)."""
@@ -67,18 +91,8 @@ class StageTimer:
     perf: Callable[[], float] = time.perf_counter
     stages: dict[str, StageStats] = field(default_factory=dict)
 
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        t0 = self.perf()
-        try:
-            yield
-        finally:
-            dt = self.perf() - t0
-            s = self.stages.setdefault(name, StageStats())
-            s.count += 1
-            s.total_s += dt
-            s.last_s = dt
-            s.max_s = max(s.max_s, dt)
+    def stage(self, name: str) -> _Timing:
+        return _Timing(self, name)
 
     def last_ms(self) -> dict[str, float]:
         return {k: round(v.last_s * 1e3, 3) for k, v in self.stages.items()}

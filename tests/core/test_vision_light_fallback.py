@@ -39,3 +39,36 @@ def test_no_threshold_retry_without_a_lamp(mocker):
     for _ in range(3):
         assert pipe.detect(np.full((480, 640, 3), 120, np.uint8)) == []
     assert spy.call_count == 0
+
+
+def dark_code_under_a_lamp() -> np.ndarray:
+    """A code beside a lamp, exposed for the lamp: dark and of little contrast (20 grey
+    levels, below the decoder's own minimum of 24)."""
+    from fakes.synthetic_codes import PlacedCode, camera_pose_looking_up, payload_at, render
+
+    code = PlacedCode(payload_at(1.5, -2.0), camera_pose_looking_up(1.85, yaw=0.4))
+    rgb = render([code], seed=1, white=40.0, black=20.0, noise_sigma=1.0).rgb.copy()
+    rgb[380:470, 100:540] = 255  # the lamp
+    return rgb
+
+
+def test_the_gain_retry_decodes_a_code_the_lamp_left_too_dark():
+    from edgeloc.core import qr
+    from edgeloc.core.threshold import to_grey
+    from edgeloc.core.vision import brightened
+
+    grey = to_grey(dark_code_under_a_lamp())
+    assert qr.decode_zxing(grey) == []
+    assert [t for t, _, _ in qr.decode_zxing(brightened(grey))]
+    assert brightened(np.full((48, 64), 200, np.uint8)) is None  # bright already
+
+
+def test_the_gain_retry_comes_before_the_threshold_retry(mocker):
+    rgb = dark_code_under_a_lamp()
+    pipe = pipeline(light_fallback_every=1)
+    spy = mocker.spy(pipe, "_threshold")
+    assert len(pipe.detect(rgb)) == 1 and spy.call_count == 0  # found without thresholding
+    off = pipeline(light_fallback_every=1, light_gain_retry=False)
+    spy = mocker.spy(off, "_threshold")
+    off.detect(rgb)
+    assert spy.call_count == 1

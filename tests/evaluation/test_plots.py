@@ -100,12 +100,12 @@ print(sorted(m for m in sys.modules if m.split(".")[0] == "matplotlib"))
 @pytest.mark.slow
 def test_the_robot_child_of_the_bench_holds_no_matplotlib(tmp_path):
     """The bench's robot-only process (what `edgeloc run` holds, fed from a recording)."""
-    from edgeloc.evaluation import bench
+    from edgeloc.evaluation import bench_robot
     from edgeloc.runtime import config
 
-    bench.record_inputs(config.defaults(), tmp_path, 0.5)
+    bench_robot.record_inputs(config.defaults(), tmp_path, 0.5)
     code = (
-        "import sys; from edgeloc.evaluation.bench import robot_child; "
+        "import sys; from edgeloc.evaluation.bench_robot import robot_child; "
         f"robot_child({str(tmp_path)!r}); "
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))"
     )
