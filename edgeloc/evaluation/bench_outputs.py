@@ -121,8 +121,9 @@ def _thread_cpu_ns() -> dict[int, tuple[str, int]]:
 
 
 def ros2_figures(cfg: Any, sim_seconds: float = 20.0) -> dict[str, float]:
-    """The ROS 2 interface's CPU at 10 Hz pose + 2 Hz particles, beside the loop without it,
-    in the same run: the simulated loop (gated fusion, camera near landmarks) paced at real
+    """The ROS 2 interface's CPU at 10 Hz pose + 2 Hz particles (the other ``[ros2]`` keys,
+    the burst period among them, at their defaults), beside the loop without it, in the
+    same run: the simulated loop (gated fusion, camera near landmarks) paced at real
     time over the same simulated seconds twice, the second time with the node publishing to
     a router and subscriber in a child process (whose CPU is not ours). The figure is, per
     second, the CPU of the interface's threads (the node's thread and Zenoh's, from

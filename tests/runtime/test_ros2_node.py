@@ -32,7 +32,7 @@ from edgeloc.runtime.messages import FrameSample
 from edgeloc.runtime.ros2 import convert, typestore
 from edgeloc.runtime.ros2.attachment import Attachment, endpoint_gid
 from edgeloc.runtime.ros2.names import Durability, EntityKind, parse_token
-from edgeloc.runtime.ros2.node import INITIALPOSE, PUBLICATIONS, Ros2Node
+from edgeloc.runtime.ros2.node import INITIALPOSE, PUBLICATIONS, Mailbox, Ros2Node
 from edgeloc.runtime.ros2.settings import Ros2Settings
 from edgeloc.runtime.telemetry import PoseRequests, TickView, VisionEvent
 
@@ -500,3 +500,59 @@ def test_edgeloc_sim_ros2_publishes_every_topic_and_initialpose_moves_the_estima
     x, y, _ = asked["target"]
     nearest = min(math.hypot(p.pose.pose.position.x - x, p.pose.pose.position.y - y) for p in after)
     assert nearest < 0.15, f"the estimate never came within {nearest:.2f} m of /initialpose"
+
+
+# ----------------------------------------------------------------------------- hand-over and bursts
+
+
+def test_mailbox_hands_everything_over_at_once_and_drops_the_oldest():
+    box = Mailbox(3)
+    assert box.take(timeout=0.0) == []  # nothing put, no wake-up pending
+    for i in range(2):
+        box.put(i)
+    assert box.take() == [0, 1]
+    assert box.take(timeout=0.0) == []  # one wake-up for both
+    for i in range(5):
+        box.put(i)
+    assert box.dropped == 2
+    assert box.take() == [2, 3, 4]  # the newest kept, oldest first
+
+
+def test_mailbox_put_while_the_taker_works_wakes_it_again():
+    box = Mailbox(4)
+    box.put("a")
+    assert box.take() == ["a"]
+    box.put("b")  # after the take: a new wake-up
+    assert box.take() == ["b"]
+
+
+def test_mailbox_items_put_without_a_wake_up_go_with_the_next_one():
+    box = Mailbox(4)
+    box.put("a", wake=False)
+    box.put("b", wake=False)
+    box.put("c")
+    assert box.take() == ["a", "b", "c"]
+    box.put("d", wake=False)
+    assert box.take(timeout=0.0) == ["d"]  # or when the taker stops waiting
+
+
+@pytest.mark.parametrize("period", [0.0, 1.0])
+def test_every_tick_is_published_whatever_the_burst_period(period):
+    """Bursts change when samples leave, not which: every pose, in order, numbered 1, 2, 3
+    (with 1 s bursts the later ticks go out when the loop stops ticking: the fallback)."""
+    port = free_port()
+    with router(port), peer(port) as graph:
+        collector = Collector(graph)
+        node = Ros2Node(settings(port, publish_period_s=period), GRID, PoseRequests())
+        with running(node):
+            assert node.ready.wait(10.0), node.failure
+            for i in range(8):
+                node.observe(tick(i * 0.1, pose=(float(i), 2.0, 0.5)))
+            wait_for(lambda: len(collector.samples["amcl_pose"]) >= 8, 10.0)
+        collector.close()
+    poses = collector.decoded("amcl_pose")
+    assert [p.pose.pose.position.x for p in poses] == [float(i) for i in range(8)]
+    with collector.lock:
+        sequence = [Attachment.decode(a).sequence_number for _, a in collector.samples["tf"]]
+    assert sequence == list(range(1, 9))
+    assert node.counters.dropped == 0 and node.counters.errors == 0

@@ -366,3 +366,152 @@ def test_ros2_section_is_off_by_default_and_checks_names():
             config.load(None, environ={}, system_path=None, overrides={"ros2": section})
     ok = config.load(None, environ={}, system_path=None, overrides={"ros2": {"namespace": "r1/"}})
     assert ok.ros2.namespace == "r1/"
+
+
+# ----------------------------------------------------------------------------- direct CDR writers
+# The node writes the periodic messages from precomputed layouts (struct formats per frame id,
+# zero fields as pad bytes); each must be byte for byte what rosbags writes.
+
+FRAMES_WITH_NAMESPACES = ["map", "robot1/map", "/robot1/map", "a", "ab", "abc", "ÿ_map", ""]
+
+
+@pytest.mark.parametrize("frame", FRAMES_WITH_NAMESPACES)
+@pytest.mark.parametrize(
+    "xyyaw",
+    [(0.0, 0.0, 0.0), (-0.0, 1e-300, -math.pi), (1e6, -1e6, 7.5), (1.5, -2.25, -0.0)],
+)
+def test_planar_pose_bytes_are_what_rosbags_writes(frame, xyyaw):
+    cov = np.array([[0.04, -0.01, 0.003], [-0.01, 0.09, 0.002], [0.003, 0.002, 1e-12]])
+    for wall in (0.0, 1.0, 1700000123.999999999, 2**31 - 1.5):
+        reference = typestore.serialize(convert.pose_with_covariance(frame, wall, xyyaw, cov))
+        ours = convert.pose_with_covariance_cdr(frame, wall, xyyaw, cov.ravel().tolist())
+        assert ours == reference
+        sec, nanosec = convert.stamp(wall)
+        six = convert.covariance_6x6(cov)
+        assert typestore.pose_with_covariance_cdr(sec, nanosec, frame, *xyyaw, six) == reference
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_no_pose_bytes_with_nan_or_infinity_anywhere(bad):
+    pose, cov9 = [1.0, 2.0, 0.5], [0.1, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.1]
+    for i in range(3):
+        xyyaw = list(pose)
+        xyyaw[i] = bad
+        assert convert.pose_with_covariance_cdr("map", 5.0, xyyaw, cov9) is None
+    for i in (0, 1, 3, 4, 8):  # the terms amcl's 6x6 carries
+        c = list(cov9)
+        c[i] = bad
+        assert convert.pose_with_covariance_cdr("map", 5.0, pose, c) is None
+    c = list(cov9)
+    c[2] = bad  # x-yaw: not carried (amcl leaves it zero), so not looked at either
+    assert convert.pose_with_covariance_cdr("map", 5.0, pose, c) is not None
+
+
+@pytest.mark.parametrize(
+    "frames",
+    [
+        convert.Frames(),
+        convert.Frames("robot1/map", "robot1/odom", "robot1/base_link"),
+        convert.Frames("m", "od", "b"),
+        convert.Frames("world", "wheels_odometry_frame", "r"),
+    ],
+)
+def test_tf_bytes_are_what_rosbags_writes(frames):
+    for wall, tolerance in ((1700000000.5, 1.0), (3.25, 0.0), (0.999999999, 0.1)):
+        for pose, odom in (((1.0, -2.0, 3.0), (0.5, 0.25, -3.0)), ((0.0,) * 3, (0.0,) * 3)):
+            for with_odom in (True, False):
+                args = (frames, wall, pose, odom, tolerance, with_odom)
+                reference = typestore.serialize(convert.tf_message(*args))
+                assert convert.tf_cdr(*args) == reference
+
+
+def test_tf_bytes_of_any_number_of_transforms():
+    m = typestore.msg
+    names = ["map", "odom", "base_link", "laser_front", "l", "camera_rgb_optical_frame"]
+    for count in range(5):
+        planar = [
+            (100 + i, 999_999_999 - i, names[i], names[i + 1], 0.5 * i, -1.5 * i, 0.3 * i - 1)
+            for i in range(count)
+        ]
+        reference = m("tf2_msgs/msg/TFMessage")(
+            [
+                m("geometry_msgs/msg/TransformStamped")(
+                    m("std_msgs/msg/Header")(m("builtin_interfaces/msg/Time")(s, ns), parent),
+                    child,
+                    m("geometry_msgs/msg/Transform")(
+                        m("geometry_msgs/msg/Vector3")(x, y, 0.0), convert.quaternion(yaw)
+                    ),
+                )
+                for s, ns, parent, child, x, y, yaw in planar
+            ]
+        )
+        assert typestore.tf_cdr(planar) == typestore.serialize(reference)
+
+
+@pytest.mark.parametrize("frame", FRAMES_WITH_NAMESPACES)
+@pytest.mark.parametrize("n", [0, 1, 2, 500])
+def test_particle_cloud_bytes_with_nan_and_namespaced_frames(frame, n):
+    rng = np.random.default_rng(n)
+    poses, weights = rng.normal(size=(n, 3)), rng.random(n)
+    if n:
+        poses[0, 0], weights[-1] = math.nan, math.inf  # written as they are, like rosbags
+    m = typestore.msg
+    particles = [
+        m("nav2_msgs/msg/Particle")(convert.pose(*p), float(w))
+        for p, w in zip(poses, weights, strict=True)
+    ]
+    header = m("std_msgs/msg/Header")(m("builtin_interfaces/msg/Time")(7, 8), frame)
+    reference = typestore.serialize(m("nav2_msgs/msg/ParticleCloud")(header, particles))
+    assert typestore.particle_cloud_cdr(7, 8, frame, poses, weights) == reference
+
+
+def _diagnostic_array(sec, nanosec, frame, statuses):
+    m = typestore.msg
+    kv, status = m("diagnostic_msgs/msg/KeyValue"), m("diagnostic_msgs/msg/DiagnosticStatus")
+    header = m("std_msgs/msg/Header")(m("builtin_interfaces/msg/Time")(sec, nanosec), frame)
+    return m("diagnostic_msgs/msg/DiagnosticArray")(
+        header,
+        [status(lv, name, text, hw, [kv(k, v) for k, v in values])
+         for lv, name, text, hw, values in statuses],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "statuses",
+    [
+        [],
+        [(0, "", "", "", [])],
+        [(2, "a", "bc", "def", [("", ""), ("k", "nan"), ("key", "inf, -inf, nan")])],
+        [(1, "robot1/edgeloc: sick", "stale", "sick", [("e", "ümlaut → ok")]) for _ in range(3)],
+        [(0, "with\x00nul", "x", "y", [("k\x00", "v")]), (1, "z", "", "w", [("a", "b")])],
+    ],
+)
+def test_diagnostics_bytes_are_what_rosbags_writes(statuses):
+    for frame in ("", "map", "robot1/base"):
+        reference = typestore.serialize(_diagnostic_array(12, 34, frame, statuses))
+        assert typestore.diagnostic_array_cdr(12, 34, frame, statuses) == reference
+
+
+def test_diagnostics_of_a_record_with_nan_and_nested_counters():
+    record = {
+        "status": "lost",
+        "localized": False,
+        "pose": [math.nan, 0.0, math.nan],
+        "overruns": None,
+        "devices": {"sick": "opening"},
+        "health": {"sick": {"error": "timeout", "rates": (1.5, math.nan, 2)}},
+        "counters": {"a": {"b": {"c": np.float64(0.25)}}, "flag": True, "n": np.int64(3)},
+    }
+    args = ("edgeloc", 0.5, record, {"last_decision": ""}, {"routers": 0, "errors": 0})
+    assert convert.diagnostics_cdr(*args) == typestore.serialize(convert.diagnostics(*args))
+    values = dict(convert.diagnostic_statuses(*args[:1], *args[2:])[0][4])
+    assert values["x_m"] == "nan" and values["a.b.c"] == "0.25" and values["n"] == "3"
+    assert values["flag"] == "true" and values["overruns"] == ""
+
+
+def test_attachment_encode_without_an_object_is_the_same_bytes():
+    from edgeloc.runtime.ros2 import attachment
+
+    gid = bytes(range(16))
+    for seq, stamp in ((1, 0), (2**63 - 1, -1), (7, 1_700_000_000_123_456_789)):
+        assert attachment.encode(seq, stamp, gid) == Attachment(seq, stamp, gid).encode()

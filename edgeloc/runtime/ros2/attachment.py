@@ -18,7 +18,8 @@ import xxhash
 
 GID_SIZE = 16
 _HEAD = struct.Struct("<qqB")
-SIZE = _HEAD.size + GID_SIZE  # 33
+_WHOLE = struct.Struct(f"<qqB{GID_SIZE}s")
+SIZE = _WHOLE.size  # 33
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,7 @@ class Attachment:
     def encode(self) -> bytes:
         if len(self.gid) != GID_SIZE:
             raise ValueError(f"a GID has {GID_SIZE} bytes, got {len(self.gid)}")
-        return _HEAD.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE) + self.gid
+        return encode(self.sequence_number, self.source_timestamp_ns, self.gid)
 
     @classmethod
     def decode(cls, data: bytes) -> Attachment:
@@ -41,6 +42,12 @@ class Attachment:
         if gid_size != GID_SIZE:
             raise ValueError(f"attachment: GID length {gid_size}, expected {GID_SIZE}")
         return cls(sequence, stamp, bytes(data[_HEAD.size :]))
+
+
+def encode(sequence_number: int, source_timestamp_ns: int, gid: bytes) -> bytes:
+    """The bytes of :class:`Attachment` without building one (what the node sends on every
+    sample); ``gid`` must have :data:`GID_SIZE` bytes (struct pads or cuts it otherwise)."""
+    return _WHOLE.pack(sequence_number, source_timestamp_ns, GID_SIZE, gid)
 
 
 def endpoint_gid(liveliness_token: str) -> bytes:

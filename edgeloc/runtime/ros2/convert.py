@@ -98,13 +98,12 @@ def pose_with_covariance_cdr(
     is the 3x3 covariance row by row (``cov.ravel().tolist()``)."""
     x, y, yaw = xyyaw
     c00, c01, _, c10, c11, _, _, _, c22 = cov9
-    if not all(math.isfinite(v) for v in (x, y, yaw, c00, c01, c10, c11, c22)):
+    if not all(map(math.isfinite, (x, y, yaw, c00, c01, c10, c11, c22))):
         return None
-    covariance = [0.0] * 36
-    covariance[0], covariance[1], covariance[6], covariance[7], covariance[35] = (
-        c00, c01, c10, c11, c22,
-    )  # fmt: skip
-    return typestore.pose_with_covariance_cdr(*stamp(wall), frame_id, x, y, yaw, covariance)
+    sec, nanosec = stamp(wall)
+    return typestore.planar_pose_with_covariance_cdr(
+        sec, nanosec, frame_id, x, y, yaw, (c00, c01, c10, c11, c22)
+    )
 
 
 def compose(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
@@ -314,7 +313,14 @@ def key_values(values: Mapping[str, Any], prefix: str = "") -> list[tuple[str, s
     """``(key, value)`` texts of a mapping, nested mappings as ``outer.inner``."""
     out: list[tuple[str, str]] = []
     for k, v in values.items():
-        if isinstance(v, Mapping):
+        kind = type(v)  # the common exact types first: this runs for every diagnostics sample
+        if kind is str:
+            out.append((f"{prefix}{k}", v))
+        elif kind is int:
+            out.append((f"{prefix}{k}", str(v)))
+        elif kind is float:
+            out.append((f"{prefix}{k}", f"{v:.6g}"))
+        elif kind is dict or isinstance(v, Mapping):
             out += key_values(v, f"{prefix}{k}.")
         elif isinstance(v, list | tuple):
             out.append((f"{prefix}{k}", ", ".join(_text(x) for x in v)))

@@ -2,24 +2,27 @@
 
 :class:`Ros2Node` sees every tick on the loop thread and only copies what is due (the pose,
 the odometry, the particle cloud at its rate, the status record, landmark fixes) into a
-bounded drop-oldest queue. Its own thread opens the Zenoh session (a router that is absent
-or slow never reaches the loop: Zenoh keeps retrying in the background), declares the
-publishers, the ``/initialpose`` subscription and their liveliness tokens, publishes the map
-once into the transient-local cache, and turns each queued item into CDR samples with
-rmw_zenoh's attachment. ``/initialpose`` samples go through :func:`~.convert.initial_pose`
+bounded drop-oldest :class:`Mailbox`. Its own thread opens the Zenoh session (a router that
+is absent or slow never reaches the loop: Zenoh keeps retrying in the background), declares
+the publishers, the ``/initialpose`` subscription and their liveliness tokens, publishes the
+map once into the transient-local cache, and turns the queued ticks into CDR samples with
+rmw_zenoh's attachment, in one burst at most every ``publish_period_s`` (waking it and
+Zenoh's transmit thread costs more CPU than the samples do; every tick is still sent, with
+its own stamps). ``/initialpose`` samples go through :func:`~.convert.initial_pose`
 to :meth:`~edgeloc.runtime.telemetry.PoseRequests.submit`; the ones it ignores are counted
 by reason and shown on ``/diagnostics``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,8 +32,8 @@ import zenoh
 from numpy.typing import NDArray
 from zenoh import ext
 
-from edgeloc.runtime.ros2 import convert
-from edgeloc.runtime.ros2.attachment import Attachment, endpoint_gid
+from edgeloc.runtime.ros2 import attachment, convert
+from edgeloc.runtime.ros2.attachment import endpoint_gid
 from edgeloc.runtime.ros2.names import (
     Durability,
     EntityKind,
@@ -47,7 +50,9 @@ from edgeloc.runtime.telemetry import PoseRequests, TickView
 
 log = logging.getLogger(__name__)
 
-QUEUE_SIZE = 32
+#: Ticks the node's thread may fall behind by before the oldest give way: a burst period's
+#: worth (up to 1 s) of a fast loop's ticks, and some.
+QUEUE_SIZE = 128
 #: rmw_zenoh's heartbeat period for RELIABLE + TRANSIENT_LOCAL publishers (sample miss
 #: detection, "sporadic": sent only when something was published since the last one).
 HEARTBEAT_S = 0.5
@@ -85,7 +90,11 @@ NODE_ID = 0
 # ----------------------------------------------------------------------------- queued items
 
 
-@dataclass(frozen=True)
+# The queued items are built on the loop thread every tick, so plain slotted dataclasses (a
+# frozen one costs three times as much to build); neither side changes one once queued.
+
+
+@dataclass(slots=True)
 class _Fix:
     wall: float
     pose: tuple[float, float, float]
@@ -93,7 +102,7 @@ class _Fix:
     decision: str | None
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class _Tick:
     """What one tick hands to the node thread: everything due then, so that its samples go
     out together (each wake-up of the node's and Zenoh's threads costs more CPU than the
@@ -106,6 +115,41 @@ class _Tick:
     particles: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
     record: Any = None  # the loop builds a new record every tick; this one is never changed
     fixes: tuple[_Fix, ...] = ()
+
+
+class Mailbox:
+    """The hand-over from the loop thread to the node thread: bounded, drop-oldest (the
+    newest pose is the one that matters), never blocking the loop. The node thread sleeps
+    until woken and then takes everything at once; a put wakes it only when asked to and
+    when it is not already woken (a wake-up costs more CPU than a tick's samples do)."""
+
+    def __init__(self, size: int) -> None:
+        self._items: deque[Any] = deque(maxlen=size)
+        self._lock = threading.Lock()
+        self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
+        self._woken = False
+        self.dropped = 0  # items pushed out by newer ones
+
+    def put(self, item: Any, wake: bool = True) -> None:
+        with self._lock:
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1
+            self._items.append(item)
+            if not wake or self._woken:
+                return
+            self._woken = True
+        self._wake.put(None)
+
+    def take(self, timeout: float | None = None) -> list[Any]:
+        """Everything put since the last take, oldest first, once woken or after
+        ``timeout`` seconds (None = wait for a wake-up)."""
+        with contextlib.suppress(queue.Empty):
+            self._wake.get(timeout=timeout)
+        with self._lock:
+            self._woken = False
+            items = list(self._items)
+            self._items.clear()
+        return items
 
 
 @dataclass
@@ -166,7 +210,7 @@ class Ros2Node:
         self.grid = grid
         self.requests = requests
         self.counters = Ros2Counters()
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_SIZE)
+        self.mailbox = Mailbox(QUEUE_SIZE)
         self.namespace = normalized_namespace(settings.namespace)
         self.session: Any = None
         self.node: NodeName | None = None
@@ -175,10 +219,11 @@ class Ros2Node:
         self.failure: str | None = None  # why the node could not start, if it could not
         self.ready = threading.Event()  # the session is open and every entity declared
         self._publishers: dict[str, Any] = {}
-        self._sequence: dict[str, int] = {}
+        self._sequence: Counter[str] = Counter()
         self._gids: dict[str, bytes] = {}
         self._entities: list[Any] = []
         self._periods = {
+            "burst": settings.publish_period_s,
             "pose": 1.0 / settings.pose_rate_hz,
             "particles": 1.0 / settings.particles_rate_hz if settings.particles_rate_hz else 0.0,
             "diagnostics": 1.0 / settings.diagnostics_rate_hz
@@ -201,42 +246,40 @@ class Ros2Node:
         return True
 
     def observe(self, view: TickView) -> None:
-        """Copy what is due and queue it; never blocks (the oldest item gives way)."""
+        """Copy what is due and hand it over; never blocks (the oldest item gives way)."""
         t = view.t
-        due: dict[str, Any] = {}
+        pose = odom = particles = record = None
+        covariance: tuple[float, ...] = ()
         if self._is_due("pose", t):
-            due["pose"] = tuple(np.asarray(view.pose, dtype=float).tolist())
-            due["covariance"] = tuple(np.asarray(view.covariance, dtype=float).ravel().tolist())
+            pose = tuple(np.asarray(view.pose, dtype=float).tolist())
+            covariance = tuple(np.asarray(view.covariance, dtype=float).ravel().tolist())
             if view.odom is not None:
-                due["odom"] = tuple(np.asarray(view.odom, dtype=float)[:3].tolist())
+                odom = tuple(np.asarray(view.odom, dtype=float)[:3].tolist())
         if self._is_due("particles", t):
-            due["particles"] = view.particles()
+            particles = view.particles()
         if self._is_due("diagnostics", t):
-            due["record"] = view.record
-        fixes = []
+            record = view.record
+        fixes: list[_Fix] = []
         for event in view.vision:
             fix = getattr(event.result, "fix", None)
             if fix is not None:
-                wall = view.wall - (t - event.frame.t)
-                pose = tuple(np.asarray(fix.pose, dtype=float).tolist())
-                cov = tuple(np.asarray(fix.covariance, dtype=float).ravel().tolist())
-                fixes.append(_Fix(wall, pose, cov, event.decision))
-        if fixes:
-            due["fixes"] = tuple(fixes)
-        if due:
-            self._put(_Tick(view.wall, **due))
+                fixes.append(
+                    _Fix(
+                        view.wall - (t - event.frame.t),
+                        tuple(np.asarray(fix.pose, dtype=float).tolist()),
+                        tuple(np.asarray(fix.covariance, dtype=float).ravel().tolist()),
+                        event.decision,
+                    )
+                )
+        if pose is not None or particles is not None or record is not None or fixes:
+            item = _Tick(view.wall, pose, covariance, odom, particles, record, tuple(fixes))
+            # A burst at most every publish_period_s of loop time, started here at the end
+            # of a tick: the node's thread then runs while the loop waits for its next one.
+            self._put(item, wake=not self._periods["burst"] or self._is_due("burst", t))
 
-    def _put(self, item: Any) -> None:
-        while True:
-            try:
-                self.queue.put_nowait(item)
-                return
-            except queue.Full:
-                try:  # the newest pose is the one that matters
-                    self.queue.get_nowait()
-                    self.counters.dropped += 1
-                except queue.Empty:
-                    pass
+    def _put(self, item: Any, wake: bool = True) -> None:
+        self.mailbox.put(item, wake)
+        self.counters.dropped = self.mailbox.dropped
 
     def close(self) -> None:
         """Stop the thread; it undeclares every entity and closes the session."""
@@ -256,29 +299,30 @@ class Ros2Node:
             self._stop()
             self._drain()
             return
-        republish = self.settings.map_republish_s
+        republish, period = self.settings.map_republish_s, self.settings.publish_period_s
         next_map = time.monotonic() + republish if republish else math.inf
+        # Ticks put without a wake-up go out with the next one; if the loop stops ticking,
+        # after two periods at the latest.
+        fallback = 2.0 * period if period else math.inf
         try:
             while True:
-                timeout = None if math.isinf(next_map) else max(0.0, next_map - time.monotonic())
-                try:
-                    item = self.queue.get(timeout=timeout)
-                except queue.Empty:
+                wait = min(fallback, next_map - time.monotonic())
+                for item in self.mailbox.take(None if math.isinf(wait) else max(0.0, wait)):
+                    if item is None:
+                        return
+                    try:
+                        self._publish(item)
+                    except Exception as exc:  # a broken session must not kill the thread
+                        self.counters.errors += 1
+                        log.warning("ros2: publishing failed: %s", exc)
+                if time.monotonic() >= next_map:
                     self._publish_map()
                     next_map = time.monotonic() + republish
-                    continue
-                if item is None:
-                    return
-                try:
-                    self._publish(item)
-                except Exception as exc:  # a broken session must not kill the thread
-                    self.counters.errors += 1
-                    log.warning("ros2: publishing failed: %s", exc)
         finally:
             self._stop()
 
     def _drain(self) -> None:
-        while self.queue.get() is not None:
+        while None not in self.mailbox.take():
             pass
 
     def _start(self) -> None:
@@ -355,9 +399,9 @@ class Ros2Node:
     # ------------------------------------------------------------------ publishing
 
     def _put_sample(self, topic: str, payload: bytes) -> None:
-        sequence = self._sequence[topic] = self._sequence.get(topic, 0) + 1  # the first is 1
-        attachment = Attachment(sequence, time.time_ns(), self._gids[topic]).encode()
-        self._publishers[topic].put(payload, attachment=attachment)
+        self._sequence[topic] += 1  # the first is 1
+        extra = attachment.encode(self._sequence[topic], time.time_ns(), self._gids[topic])
+        self._publishers[topic].put(payload, attachment=extra)
         self.counters.published[topic] += 1
 
     def _publish_map(self) -> None:

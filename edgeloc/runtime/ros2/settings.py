@@ -35,6 +35,14 @@ class Ros2Settings:
     diagnostics_rate_hz: float = key(
         1.0, "diagnostics per second; 0 = never", unit="Hz", minimum=0.0, maximum=50.0
     )
+    publish_period_s: float = key(
+        0.5,
+        "send what the ticks queued in one burst at most this often (a pose waits up to this "
+        "long; each wake-up costs more CPU than its samples); 0 = after every tick",
+        unit="s",
+        minimum=0.0,
+        maximum=1.0,
+    )
     map_republish_s: float = key(
         0.0,
         "publish the map again this often, for volatile subscribers; 0 = once "
