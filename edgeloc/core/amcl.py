@@ -2,10 +2,12 @@
 
 :class:`Amcl` is the filter. :meth:`Amcl.update` takes the odometry pose and the latest scans
 of every laser and, once the robot has moved ``update_min_d`` or turned ``update_min_a`` (or
-an update is forced), predicts, weighs, resamples (KLD count, augmented-MCL recovery) and
-estimates the pose and covariance from the heaviest particle cluster; :meth:`Amcl.pose_at`
-carries the estimate forward with odometry. Randomness comes only from the injected Generator.
-Design notes: docs/localization.md §AMCL.
+an update is forced), predicts, weighs, resamples when the effective sample size has fallen
+(KLD count, augmented-MCL recovery) and estimates the pose and covariance from the heaviest
+particle cluster; :meth:`Amcl.pose_at` carries the estimate forward with odometry. Along a
+direction the scans do not constrain (a plain corridor, :mod:`~edgeloc.core.aperture`) the
+scans do not weigh the particles, so the cloud keeps the spread odometry gives it there.
+Randomness comes only from the injected Generator. Design notes: docs/localization.md §AMCL.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from edgeloc.core import kld, resample
+from edgeloc.core import aperture, kld, resample
 from edgeloc.core.geometry import TWO_PI, angle_diff, se2_between, se2_compose, wrap_angle
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.motion_model import sample_motion
@@ -58,6 +60,21 @@ class AmclSettings:
         minimum=0.0,
     )
     resample_interval: int = key(1, "filter updates between resamplings", minimum=1)
+    resample_ess_ratio: float = key(
+        0.5,
+        "resample only when the effective sample size 1/sum(w^2) is below this share of "
+        "the particles (1: at every resample_interval, as Nav2): resampling a cloud whose "
+        "weights still differ little only loses its spread",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    aperture_min_beams: float = key(
+        4.0,
+        "a direction that fewer than this many beams' worth of surface normals and corners "
+        "constrain (along a plain corridor) keeps the mean and spread odometry predicted, "
+        "so the cloud neither drifts there nor claims to know it; 0 disables",
+        minimum=0.0,
+    )
     recovery_alpha_slow: float = key(
         0.0,
         "augmented MCL: rate of the long-term fit average, e.g. 0.001; 0 (default, as Nav2 "
@@ -324,6 +341,13 @@ def best_cluster_estimate(
 # --------------------------------------------------------------------------- the filter
 
 
+def _converged(poses: Array, weights: Array) -> bool:
+    x, y, w = poses[:, 0], poses[:, 1], weights
+    # Column by column: reductions across the short axis of (N, 2) arrays are slow.
+    off = np.maximum(np.abs(x - w @ x), np.abs(y - w @ y))
+    return float(w @ (off <= CONVERGED_M)) >= CONVERGED_SHARE
+
+
 def sample_free_poses(grid: OccupancyMap, n: int, rng: np.random.Generator) -> Array:
     """``n`` poses uniform over the map's free cells and all headings."""
     if grid.free_cells.size == 0:
@@ -354,6 +378,7 @@ class AmclStats:
     random_particles: int = 0
     resets: int = 0
     beams_skipped: int = 0  # summed over updates
+    unconstrained: int = 0  # updates with a direction the scans did not constrain
     beam_skip_fallbacks: int = 0  # updates where skipping would have dropped too many
 
 
@@ -390,6 +415,9 @@ class Amcl:
         self._estimate: PoseEstimate | None = None
         self._previous: Array | None = None
         self._prepared: list[tuple[RangeScan, NDArray[np.float32]]] = []
+        self.weak_direction: Array | None = None  # of the last update (map frame), if any
+        # (direction, mean, variance) along it of the predicted cloud, before the scans
+        self._prior_along: tuple[Array, float, float] | None = None
         self.global_localization()
 
     # ----------------------------------------------------------------- initialisation
@@ -444,16 +472,27 @@ class Amcl:
         self.stats.updates += 1
         self._since_resample += 1
         self._estimate = None
-        if self._since_resample >= self.params.resample_interval:
+        if self._since_resample >= self.params.resample_interval and self._ess_low():
             estimate = self.estimate  # from the weighted set, before resampling
+            prior = self._prior_along
             self._resample()
+            if prior is not None:  # resampling moves the mean by spread / sqrt(N): undo it
+                self.particles = aperture.match_along(self.particles, None, *prior)
             self._estimate = estimate
         return True
+
+    def _ess_low(self) -> bool:
+        ratio = self.params.resample_ess_ratio
+        if ratio >= 1.0:
+            return True
+        w = self.weights
+        return ratio * w.size * float(w @ w) > 1.0  # ESS = 1 / sum(w^2) < ratio * N
 
     def _weigh(self, scans: list[RangeScan]) -> None:
         mb = self.params.laser_max_beams
         prepared = [(s, beam_endpoints(s, mb)) for s in scans]
         self._prepared = prepared
+        self._find_weak_direction(prepared)
         # Skip beams only on a converged cloud and not while recovery particles go in.
         skip = self._beam_skip
         if skip is not None and not (self.converged and self.random_fraction == 0.0):
@@ -488,6 +527,34 @@ class Amcl:
             with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
                 self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
         self._uniform = False
+        if self._prior_along is not None:
+            # The scans say nothing along this direction, yet the weights move the cloud
+            # there: with the motion model's heading noise, the particles that travelled
+            # less drift less across and win, so the cloud lags (1.4 m in 10 m of dead end
+            # with exact odometry). Along it the belief stays the predicted one.
+            self.particles = aperture.match_along(self.particles, self.weights, *self._prior_along)
+
+    def _find_weak_direction(self, prepared: list[tuple[RangeScan, NDArray[np.float32]]]) -> None:
+        """The direction (map frame) the scans leave unconstrained at the cloud's mean, if
+        any and if the cloud is one cluster across it: :attr:`weak_direction`."""
+        self.weak_direction = None
+        self._prior_along = None
+        min_beams = self.params.aperture_min_beams
+        p, w = self.particles, self.weights
+        if min_beams <= 0 or p.shape[0] < 2:
+            return
+        yaw = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
+        info = aperture.scan_information([ends for _, ends in prepared], yaw)
+        u = aperture.weak_direction(info, min_beams)
+        if u is None:
+            return
+        x, y = p[:, 0], p[:, 1]
+        mx, my = float(w @ x), float(w @ y)
+        across = np.abs((y - my) * u[0] - (x - mx) * u[1])
+        if float(w @ (across <= CONVERGED_M)) >= CONVERGED_SHARE:
+            self.weak_direction = u
+            self.stats.unconstrained += 1
+            self._prior_along = (u, *aperture.along_moments(p, w, u))
 
     @property
     def converged(self) -> bool:
@@ -497,10 +564,7 @@ class Amcl:
         noise pass. It gates beam skipping, which would otherwise keep a spread or split
         cloud from rewarding the particles that explain what the others cannot.
         """
-        x, y, w = self.particles[:, 0], self.particles[:, 1], self.weights
-        # Column by column: reductions across the short axis of (N, 2) arrays are slow.
-        off = np.maximum(np.abs(x - w @ x), np.abs(y - w @ y))
-        return float(w @ (off <= CONVERGED_M)) >= CONVERGED_SHARE
+        return _converged(self.particles, self.weights)
 
     @property
     def random_fraction(self) -> float:

@@ -4,8 +4,9 @@
 their changed-environment ``*`` variants, the paper's reset policy) and run, run ``r`` of
 every condition with seed ``seed + r``, on ``jobs`` processes (:mod:`.parallel`: the same
 document for any ``jobs``, but for the CPU seconds), and returns the JSON document of
-``edgeloc experiment`` (statistics and the error at every waypoint stop); an unknown
-condition raises :class:`~edgeloc.errors.ConfigError`. :func:`table` formats it.
+``edgeloc experiment``: statistics over all runs, the worst seed's, the filter's consistency
+(NEES, :mod:`.consistency`) and the error at every waypoint stop; an unknown condition raises
+:class:`~edgeloc.errors.ConfigError`. :func:`table` formats it.
 Conditions: docs/simulator.md §The paper's experiment.
 """
 
@@ -59,12 +60,13 @@ RunResult = tuple[str, int, list[tuple[int, float]], dict[str, Any]]
 
 
 def _run_one(spec: RunSpec) -> RunResult:
-    from edgeloc.evaluation.simjob import SimOptions, run_sim
+    from edgeloc.evaluation.consistency import run_with_consistency
+    from edgeloc.evaluation.simjob import SimOptions
     from edgeloc.runtime import config
 
     cfg = config.load(spec.config_path)
     policy, changed = CONDITIONS[spec.condition]
-    report = run_sim(
+    report, consistency = run_with_consistency(
         cfg,
         SimOptions(
             fusion=policy,
@@ -79,6 +81,8 @@ def _run_one(spec: RunSpec) -> RunResult:
         "finished": report.finished,
         "decisions": report.loop.get("decisions", {}),
         "cpu_s": report.cpu_s,
+        "seed": spec.seed,
+        "consistency": consistency,
     }
     return spec.condition, spec.run, errors, extra
 
@@ -115,12 +119,37 @@ def run_experiment(
     for condition, run, errors, extra in results:
         per_waypoint[condition] += [[run, wp, round(err, 4)] for wp, err in errors]
         extras[condition].append(extra)
+    from edgeloc.evaluation.consistency import merge
+
     return {
         "conditions": {c: _stats([e for _, _, e in per_waypoint[c]]) for c in conditions},
+        "worst_seed": {c: worst_seed(per_waypoint[c], seed) for c in conditions},
+        "consistency": {c: merge([d["consistency"] for d in extras[c]]) for c in conditions},
         "per_waypoint": per_waypoint,
         "runs": runs,
         "seed": seed,
+        "world": world or "default",
         "details": extras,
+    }
+
+
+def worst_seed(rows: Sequence[Sequence[float]], seed: int = 0) -> dict[str, Any]:
+    """The worst run of one condition from its ``[run, waypoint, error]`` rows: the highest
+    per-run mean (and its seed) and the highest per-run maximum (and its seed)."""
+    by_run: dict[int, list[float]] = {}
+    for run, _, err in rows:
+        by_run.setdefault(int(run), []).append(float(err))
+    if not by_run:
+        return {"mean_m": math.nan, "mean_seed": None, "max_m": math.nan, "max_seed": None}
+    means = {r: float(np.mean(e)) for r, e in by_run.items()}
+    maxes = {r: float(np.max(e)) for r, e in by_run.items()}
+    worst_mean = max(means, key=lambda r: means[r])
+    worst_max = max(maxes, key=lambda r: maxes[r])
+    return {
+        "mean_m": round(means[worst_mean], 4),
+        "mean_seed": seed + worst_mean,
+        "max_m": round(maxes[worst_max], 4),
+        "max_seed": seed + worst_max,
     }
 
 
@@ -146,25 +175,55 @@ def _stats(errors: Sequence[float]) -> dict[str, Any]:
 
 
 def table(result: dict[str, Any]) -> str:
-    """The Fig. 6 table with the paper's numbers beside ours (centimetres)."""
-    lines = [
+    """The Fig. 6 table (centimetres) with the worst seed, the NEES and the paper's numbers."""
+    world = result.get("world", "default")
+    worst = result.get("worst_seed", {})
+    nees = result.get("consistency", {})
+    head = (
         f"{'condition':<17} {'mean':>6} {'sd':>6} {'max':>6} {'n':>4}   "
-        f"{'paper mean':>10} {'paper sd':>8} {'paper max':>9}",
-    ]
+        f"{'worst seed mean':>15} {'nees ok':>7} {'over':>5} {'along':>6} {'across':>6}"
+    )
+    head += f"   {'paper mean':>10} {'paper sd':>8} {'paper max':>9}"
+    lines = [f"world {world}, {result.get('runs', '?')} seeds from {result.get('seed', 0)}", head]
     for name, s in result["conditions"].items():
+        w = worst.get(name)
+        worst_text = (
+            f"{w['mean_m'] * 100:6.1f} (s{w['mean_seed']})"
+            if w and w["mean_seed"] is not None
+            else "-"
+        )
+        c = nees.get(name) or {}
+        share = (
+            f"{_pct(c.get('in_band'))} {_pct(c.get('above_band'), 5)} "
+            f"{_pct(c.get('in_band_along'), 6)} "
+            f"{_pct(c.get('in_band_across'), 6)}"
+        )
+        line = (
+            f"{name:<17} {s['mean_m'] * 100:6.1f} {s['sd_m'] * 100:6.1f} {s['max_m'] * 100:6.1f} "
+            f"{s['n']:>4}   {worst_text:>15} {share}"
+        )
         paper = PAPER.get(PAPER_ROW_FOR.get(name, ""))
-        p = (
+        line += "   " + (
             f"{paper[0] * 100:10.1f} {paper[1] * 100:8.1f} "
             + (f"{paper[2] * 100:9.1f}" if paper[2] is not None else f"{'-':>9}")
             if paper
             else f"{'-':>10} {'-':>8} {'-':>9}"
         )
-        lines.append(
-            f"{name:<17} {s['mean_m'] * 100:6.1f} {s['sd_m'] * 100:6.1f} {s['max_m'] * 100:6.1f} "
-            f"{s['n']:>4}   {p}"
-        )
+        lines.append(line)
     lines.append(
-        "all in cm; the paper's AMCL+QR numbers (its reset-at-every-fix policy) stand beside "
-        "both our gated rows and the paper-policy rows"
+        "all in cm; max is the worst seed's max; worst seed mean: the highest per-seed mean "
+        "(its seed); nees ok / along / across: share of ticks whose NEES lies in the 95 % "
+        "band of chi2(3) / chi2(1) along and across the heading; over: share above the "
+        "band (the filter claims more certainty than it has)"
+    )
+    lines.append(
+        "the paper's numbers (its building; its AMCL+QR is its reset-at-every-fix policy) "
+        "stand beside both our gated rows and the paper-policy rows"
     )
     return "\n".join(lines)
+
+
+def _pct(share: float | None, width: int = 7) -> str:
+    if share is None or (isinstance(share, float) and math.isnan(share)):
+        return f"{'-':>{width}}"
+    return f"{share * 100:{width - 1}.0f}%"

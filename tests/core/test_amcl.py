@@ -229,3 +229,29 @@ def test_global_localization_finds_the_pose():
     err = np.hypot(*(amcl.estimate.pose[:2] - truth[-1][:2]))
     assert err < 0.1
     assert amcl.particles.shape[0] < 3000
+
+
+def test_resampling_waits_for_the_effective_sample_size():
+    grid = office()
+    pose = np.array([3.0, 3.0, 0.0])
+    blind = [RangeScan(np.full(10, np.nan), 0.0, 0.1, 10.0)]  # no return: weights stay
+    amcl = Amcl(grid, AmclSettings(min_particles=200, max_particles=200), np.random.default_rng(5))
+    amcl.reset(pose, np.diag([0.01, 0.01, 0.001]))
+    assert amcl.update(pose, blind)
+    assert resample.effective_sample_size(amcl.weights) == pytest.approx(200)
+    assert amcl.stats.resamples == 0  # uniform weights: nothing to resample
+    # A wide cloud against a real scan: the weights degenerate and the filter resamples.
+    amcl.reset(pose, np.diag([1.0, 1.0, 0.3]))
+    amcl.request_update()
+    assert amcl.update(pose, [scan_at(grid, pose)])
+    assert amcl.stats.resamples == 1
+    assert np.all(amcl.weights == amcl.weights[0])  # resampled: equal weights again
+    # resample_ess_ratio = 1 is the old rule: every update resamples, even uniform weights.
+    always = Amcl(
+        grid,
+        AmclSettings(min_particles=200, max_particles=200, resample_ess_ratio=1.0),
+        np.random.default_rng(5),
+    )
+    always.reset(pose, np.diag([0.01, 0.01, 0.001]))
+    assert always.update(pose, blind)
+    assert always.stats.resamples == 1

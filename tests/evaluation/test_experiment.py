@@ -34,3 +34,49 @@ def test_experiment_cli(tmp_path, capsys):
     assert set(data["conditions"]) == {"amcl", "amcl+qr"}
     assert plot.stat().st_size > 2000
     assert "condition" in capsys.readouterr().out
+
+
+def test_worst_seed_is_the_highest_per_seed_mean_and_max():
+    from edgeloc.evaluation.experiment import worst_seed
+
+    rows = [[0, 0, 0.02], [0, 1, 0.04], [1, 0, 0.01], [1, 1, 0.09], [2, 0, 0.05], [2, 1, 0.05]]
+    # seeds 5, 6, 7: means 3, 5, 5 cm, maxima 4, 9, 5 cm
+    worst = worst_seed(rows, seed=5)
+    assert worst["max_m"] == 0.09 and worst["max_seed"] == 6
+    assert worst["mean_m"] == 0.05 and worst["mean_seed"] in (6, 7)
+    assert worst_seed([], 0)["mean_seed"] is None
+
+
+def test_table_shows_world_worst_seed_and_nees_and_reads_old_documents():
+    stats = {"mean_m": 0.03, "sd_m": 0.01, "max_m": 0.12, "n": 26}
+    doc = {
+        "conditions": {"amcl+qr": stats},
+        "worst_seed": {"amcl+qr": {"mean_m": 0.041, "mean_seed": 1, "max_m": 0.12, "max_seed": 0}},
+        "consistency": {
+            "amcl+qr": {
+                "in_band": 0.914,
+                "above_band": 0.03,
+                "in_band_along": 0.95,
+                "in_band_across": 0.9,
+            }
+        },
+        "runs": 2,
+        "seed": 0,
+        "world": "corridors",
+    }
+    text = table(doc)
+    assert "world corridors, 2 seeds from 0" in text
+    row = next(line for line in text.splitlines() if line.startswith("amcl+qr"))
+    cells = ["amcl+qr", "3.0", "1.0", "12.0", "26", "4.1", "(s1)", "91%", "3%", "95%", "90%"]
+    assert row.split()[:11] == cells
+    # A document of the old format (no world, worst seed or consistency) still prints.
+    old = table({"conditions": {"amcl": stats}, "runs": 2, "seed": 0})
+    assert f"{PAPER['amcl'][0] * 100:10.1f}" in old
+
+
+def test_seeds_is_the_runs_option():
+    from edgeloc.cli.main import build_parser
+
+    args = build_parser().parse_args(["experiment", "--seeds", "4"])
+    assert args.runs == 4
+    assert build_parser().parse_args(["experiment", "--runs", "3"]).runs == 3

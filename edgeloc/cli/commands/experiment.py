@@ -1,6 +1,8 @@
 """edgeloc experiment: the paper's experiment on the simulated robot (its Fig. 6 table).
 
-Runs every condition and run on ``--jobs`` processes (the same results for any number);
+Runs every condition on ``--seeds N`` seeds (``--runs`` is the old name) on ``--jobs``
+processes (the same results for any number) and prints the mean, the worst seed and the
+filter's consistency (NEES) per condition;
 ``--from-json`` re-reads the document of an earlier run instead of running it (for the
 table and ``--plot``). Exits 3 when a run did not finish its route within the time limit:
 its figures are then not comparable with the paper's, though the table and the JSON are
@@ -26,7 +28,14 @@ CONDITIONS = ("amcl", "amcl+qr", "amcl*", "amcl+qr*", "amcl+qr(paper)", "amcl+qr
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--runs", type=int, default=2, help="runs per condition (default 2, as the paper)"
+        "--seeds",
+        "--runs",
+        dest="runs",
+        type=int,
+        default=2,
+        metavar="N",
+        help="runs per condition, seeds --seed … --seed+N-1 (default 2, as the paper; "
+        "--runs is the old name)",
     )
     p.add_argument(
         "--conditions",
@@ -74,10 +83,10 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
     from edgeloc.evaluation.experiment import run_experiment
 
     if args.runs < 1:
-        raise ConfigError("--runs must be at least 1")
+        raise ConfigError("--seeds must be at least 1")
     print(
-        f"edgeloc experiment: {len(args.conditions)} conditions x {args.runs} runs, "
-        f"{args.jobs} in parallel",
+        f"edgeloc experiment: {len(args.conditions)} conditions x {args.runs} seeds on world "
+        f"{args.world or 'default'}, {args.jobs} in parallel",
         flush=True,
     )
     return run_experiment(
