@@ -34,6 +34,8 @@ class Reject(StrEnum):
     RANGE = "range"  # implausible distance
     RESIDUAL = "residual"  # robot z / roll / pitch implausible
     DISAGREE = "disagree"  # disagrees with the other codes in the frame
+    UNLISTED = "unlisted"  # a valid payload, but not in the site's registry
+    UNEXPECTED_PLACE = "unexpected-place"  # listed, but seen where the robot cannot be
 
 
 class PoseRejected(Exception):

@@ -205,6 +205,7 @@ class OdometryIntegrator:
         self.angle_conversion = angle_conversion
         self.glitch_distance = glitch_distance
         self.glitches = 0
+        self.restarts = 0  # reconnects after which the controller had restarted
         self.reset()
 
     def reset(self) -> None:
@@ -214,15 +215,24 @@ class OdometryIntegrator:
         self._distance: int | None = None  # latest axis-0 counter
         self._velocity = 0
         self._last: tuple[int, int] | None = None  # counters at the last integration
+        self._last_time: int | None = None  # the controller's timestamp at the last pair
+        self._resuming = False  # the next pair follows a reconnect
 
     def rebase(self) -> None:
-        """Keep the pose but take the next report pair as the new counter baseline.
-
-        Used after a reconnect: the counters may have jumped (controller power cycle)
-        and the motion while disconnected is unknown anyway.
-        """
+        """Keep the pose but take the next report pair as the new counter baseline."""
         self._distance = None
         self._last = None
+
+    def resume(self) -> None:
+        """Keep the pose and the counter baseline across a reconnect of the link.
+
+        A controller that stayed powered kept counting while the line was down: the next
+        report pair's difference is the motion made meanwhile, integrated as one step.
+        A controller that restarted (its device time went back) restarted its counters
+        too: that pair becomes the new baseline (:meth:`rebase`), the motion is lost.
+        """
+        self._distance = None
+        self._resuming = self._last is not None
 
     def feed(self, report: rflex.SystemReport, stamp: float) -> Odometry | None:
         if report.axis == rflex.AXIS_TRANSLATION:
@@ -232,6 +242,12 @@ class OdometryIntegrator:
         if report.axis != rflex.AXIS_ROTATION or self._distance is None:
             return None
         distance, bearing = self._distance, report.position
+        if self._resuming:
+            self._resuming = False
+            if self._last_time is not None and report.timestamp < self._last_time:
+                self.restarts += 1
+                log.warning("odometry: the controller restarted while disconnected")
+                self._last = None
         if self._last is not None:
             dd = rflex.counter_delta(distance, self._last[0]) / self.distance_conversion
             dth = rflex.counter_delta(bearing, self._last[1]) / self.angle_conversion
@@ -246,6 +262,7 @@ class OdometryIntegrator:
                 self.travelled += dd
                 self.turned += dth
         self._last = (distance, bearing)
+        self._last_time = report.timestamp
         return Odometry(
             x=self.x,
             y=self.y,
@@ -352,6 +369,7 @@ class BaseCounters(LinkCounters):
     status: int = 0
     sonar: int = 0
     glitches: int = 0
+    restarts: int = 0  # reconnects to a controller that had restarted (its motion lost)
     velocity_commands: int = 0
     watchdog_stops: int = 0
 
@@ -557,9 +575,12 @@ class AtrvBase(Driver[BaseSettings, Message]):
         packets.append(self._encode(rflex.report_request(0, 0)))
         return packets
 
-    def _initialize(self, now: float) -> None:
+    def _initialize(self, now: float, *, reconnect: bool = False) -> None:
         self._buf.clear()
-        self._odometry.rebase()
+        if reconnect:
+            self._odometry.resume()  # the counters kept counting: catch up (or restart)
+        else:
+            self._odometry.rebase()
         self._send_sequence(self._startup_packets())
         self._commanded = (0.0, 0.0)
         self._last_report = now
@@ -610,7 +631,7 @@ class AtrvBase(Driver[BaseSettings, Message]):
             return
         try:
             self._link.open()
-            self._initialize(now)
+            self._initialize(now, reconnect=True)
         except DeviceError as exc:
             self._link.close()
             self.last_error = exc
@@ -650,6 +671,7 @@ class AtrvBase(Driver[BaseSettings, Message]):
             self.last_error = None  # reports flow again
             odometry = self._odometry.feed(report, stamp)
             self.counters.glitches = self._odometry.glitches
+            self.counters.restarts = self._odometry.restarts
             if odometry is not None:
                 self.counters.odometry += 1
                 self.last_odometry = odometry

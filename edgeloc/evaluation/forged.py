@@ -1,10 +1,13 @@
 """The forged-landmark matrix: rogue and bad ceiling codes against the whole runtime.
 
 :func:`run_matrix` runs each :class:`Case` (rogue poses, a mirrored print, malformed payloads,
-a moved code, a kidnapping) with the full loop and :func:`judge` compares it with the same
-seed without the code: the caused deviation, the rejections by vision and by the fusion
-policy, and recovery. Cases, figure of merit and results: docs/landmark-security.md
-§Measured: ``edgeloc forged``.
+a moved code, a kidnapping) with the full loop, optionally with a landmark registry
+(:func:`with_registry`, :func:`write_world_registry`), and :func:`judge` decides it: harm is a
+fusion decision that let the code change the estimate (``fuse`` or ``reset`` of a fix built
+from it); a code that vision or the fusion refused only costs the correction it would have
+given (a moved genuine code), which is no failure. The deviation against the same seed
+without the code is reported beside it, not judged alone: where AMCL drifts it is noise.
+Cases, figure of merit and results: docs/landmark-security.md §Measured: ``edgeloc forged``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ NOISE_M = 0.06  # normal landmark noise: twice the [fusion] min_fix_sigma positi
 NOISE_DEG = 3.0
 RECOVERED_M = 0.15  # a kidnapped robot is recovered once its error stays below this…
 RECOVERED_HOLD_S = 2.0  # …for this long
+HARMFUL = ("fuse", "reset")  # fusion decisions by which a code changes the estimate
 
 
 # --------------------------------------------------------------------------- printing
@@ -256,6 +260,10 @@ class Trace:
     reasons: dict[str, int]  # fusion decisions by reason, whole run
     stop_times: list[float]
     cpu_s: float
+    #: fusion decisions on fixes built (partly) from a watched code
+    watched_fix_decisions: dict[str, int] = field(default_factory=dict)
+    #: the rejections by reason in the last status record (what an operator sees)
+    record_rejections: dict[str, int] = field(default_factory=dict)
 
     @property
     def error_m(self) -> np.ndarray:
@@ -299,6 +307,7 @@ def run_case(
     watched = [setup.world.landmarks[i].payload for i in setup.watched]
     vision = CountingVision(run.loop.vision, watched) if run.loop.vision is not None else None
     run.loop.vision = vision
+    fix_decisions = _count_fix_decisions(run.stack, frozenset(watched))
     rows: list[tuple[float, ...]] = []
     flags: list[bool] = []
     fixed: list[bool] = []
@@ -340,7 +349,26 @@ def run_case(
         reasons=reasons,
         stop_times=[float(s.time) for s in sc.stops],
         cpu_s=time.process_time() - cpu0,
+        watched_fix_decisions=dict(fix_decisions),
+        record_rejections=dict(run.loop.record.get("counters", {}).get("rejections", {})),
     )
+
+
+def _count_fix_decisions(stack: Any, watched: frozenset[str]) -> Counter[str]:
+    """Counts the fusion decisions on fixes that used a ``watched`` code (wraps the stack's
+    ``on_vision``): what a bad code did, as opposed to what happened while it was in view."""
+    counts: Counter[str] = Counter()
+    inner = stack.on_vision
+
+    def on_vision(t: float, result: Any) -> str | None:
+        decision = inner(t, result)
+        fix = getattr(result, "fix", None)
+        if decision and fix is not None and watched.intersection(fix.payloads):
+            counts[decision] += 1
+        return decision
+
+    stack.on_vision = on_vision
+    return counts
 
 
 # --------------------------------------------------------------------------- judging
@@ -365,6 +393,8 @@ class Row:
     recovery_s: float | None  # kidnap: time from the kidnap to a lasting recovery
     recovery_after_fix_s: float | None  # kidnap: the same from the first landmark fix after it
     passed: bool
+    harmful: int = 0  # fuse/reset decisions on fixes built from the code (harm if any)
+    verdict: str = ""  # see verdict_of; kidnap: recovered | not recovered
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -399,6 +429,8 @@ def judge(
     dev_deg = float(np.max(yaw[window] - base_yaw[window], initial=0.0))
     tail = slice(max(start, n - round(2.0 / dt)), n)
     recovered = bool(np.all(err[tail] <= base_err[tail] + noise_m)) if sighted.size else True
+    harmful = sum(trace.watched_fix_decisions.get(a, 0) for a in HARMFUL)
+    verdict = verdict_of(case.kind, bool(sighted.size), trace.watched_used, harmful, dev, noise_m)
     return Row(
         case.name,
         seed,
@@ -414,8 +446,27 @@ def judge(
         recovered,
         None,
         None,
-        passed=bool(sighted.size) and dev <= noise_m and dev_deg <= noise_deg and recovered,
+        passed=verdict not in ("harm", "not seen"),
+        harmful=harmful,
+        verdict=verdict,
     )
+
+
+def verdict_of(
+    kind: str, seen: bool, used: int, harmful: int, deviation_m: float, noise_m: float = NOISE_M
+) -> str:
+    """A rogue, malformed or moved code's verdict: ``not seen`` (no test); ``harm`` (fused or
+    reset on: it changed the estimate); ``lost benefit`` (a moved genuine code, refused,
+    no longer corrects the estimate, which ended farther off than without the move);
+    ``refused`` (no fix used it: vision or the registry stopped it); ``no harm`` (its fixes
+    reached the fusion, which only confirmed or rejected them). All but the first two pass."""
+    if not seen:
+        return "not seen"
+    if harmful:
+        return "harm"
+    if kind == "moved" and deviation_m > noise_m:
+        return "lost benefit"
+    return "refused" if used == 0 else "no harm"
 
 
 def _judge_kidnap(
@@ -453,6 +504,7 @@ def _judge_kidnap(
         None if recovery is None else round(recovery, 2),
         None if after_fix is None else round(after_fix, 2),
         passed=after_fix is not None and after_fix <= KIDNAP_RECOVERY_S,
+        verdict="recovered" if recovery is not None else "not recovered",
     )
 
 
@@ -525,10 +577,43 @@ def default_site(world: World) -> Site:
     """For the built-in default world: the rogue 0.7 m short of stop 3 (11.75, 6.0), ~3.5 m
     from the nearest genuine code and clear of the light there; the moved code and the
     kidnap target H1 in the south corridor (after the second stop, 16.5 2.75, the robot is
-    carried 2 m along the corridor, where it looks much the same to the lasers)."""
+    carried 2 m along the corridor, where it looks much the same to the lasers).
+
+    For the built-in corridors world: the rogue at (33, 3) in the main corridor, 5 m past
+    C2 where the lasers see two plain walls; C2 moved; after stop 3 (18, 3) the robot is
+    carried 9.5 m along the same corridor to 0.5 m short of C2."""
     names = [lm.name for lm in world.landmarks]
+    if world.name == "corridors" and "C2" in names:
+        return Site(rogue_xy=(33.0, 3.0), genuine=names.index("C2"), kidnap_after_stop=2)
     genuine = names.index("H1") if "H1" in names else 0
     return Site(rogue_xy=(11.75, 5.3), genuine=genuine, kidnap_after_stop=1)
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def with_registry(cfg: Config, path: str) -> Config:
+    """``cfg`` with ``[landmarks] registry = path`` (the simulator uses only a named one)."""
+    from edgeloc.runtime.settings.runtime import LandmarkSettings
+
+    sections = {name: getattr(cfg, name) for name in cfg.section_names()}
+    sections["landmarks"] = replace(cfg.get(LandmarkSettings), registry=str(path))
+    return Config(sections, cfg.sources)
+
+
+def write_world_registry(world: World, path: str, site_key: bytes | None = None) -> int:
+    """Write the registry of ``world``'s installed codes (their payloads' poses) as the CSV
+    ``landmark sheet --batch`` reads; returns the number of codes. The cases' rogue codes
+    are added to the world later, so they are not in it; a moved code keeps its payload."""
+    from edgeloc.core.landmark import decode_payload
+    from edgeloc.formats.sheet import write_landmark_table
+
+    poses = []
+    for lm in world.landmarks:
+        p = decode_payload(lm.payload, site_key)
+        poses.append((p.x, p.y, p.z, *(math.degrees(a) for a in (p.roll, p.pitch, p.yaw))))
+    write_landmark_table(path, poses)
+    return len(poses)
 
 
 # --------------------------------------------------------------------------- table
@@ -537,9 +622,9 @@ def default_site(world: World) -> Site:
 def format_table(rows: Sequence[Row]) -> str:
     """A fixed-width text table of the matrix."""
     head = (
-        f"{'case':<18}{'seed':>5}{'seen s':>7}  {'vision rejections':<19}{'fusion decisions':<36}"
-        f"{'used':>5}{'dev cm':>8}{'dev °':>7}{'max cm':>8}{'base cm':>8}{'recovered':>20}"
-        f"{'ok':>5}"
+        f"{'case':<18}{'seed':>5}{'seen s':>7}  {'vision rejections':<22}{'fusion decisions':<36}"
+        f"{'used':>5}{'harm':>5}{'dev cm':>8}{'dev °':>7}{'max cm':>8}{'base cm':>8}"
+        f"{'recovered':>20}  {'verdict':<14}{'ok':>3}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -553,8 +638,9 @@ def format_table(rows: Sequence[Row]) -> str:
         if r.recovery_after_fix_s is not None:
             rec += f" (fix+{r.recovery_after_fix_s:.1f})"
         lines.append(
-            f"{r.case:<18}{r.seed:>5}{r.seen_s:>7.1f}  {rej:<19}{dec:<36}{r.code_used:>5}"
-            f"{dev:>8}{dev_deg:>7}{r.max_error_m * 100:>8.1f}{r.baseline_max_error_m * 100:>8.1f}"
-            f"{rec:>20}{'yes' if r.passed else 'NO':>5}"
+            f"{r.case:<18}{r.seed:>5}{r.seen_s:>7.1f}  {rej:<22}{dec:<36}{r.code_used:>5}"
+            f"{r.harmful:>5}{dev:>8}{dev_deg:>7}{r.max_error_m * 100:>8.1f}"
+            f"{r.baseline_max_error_m * 100:>8.1f}{rec:>20}  {r.verdict:<14}"
+            f"{'yes' if r.passed else 'NO':>3}"
         )
     return "\n".join(lines)

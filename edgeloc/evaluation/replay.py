@@ -2,7 +2,9 @@
 
 :func:`build_map` ray-traces every scan at its corrected pose into an occupancy grid;
 :func:`inject_boxes` cuts the beams at unmapped boxes (a changed environment); :func:`replay`
-runs one AMCL update per scan and returns one pose per scan. Notes: docs/replay.md.
+runs one AMCL update per scan and returns one pose per scan, its odometry corrected by the
+learnt systematic errors when given ``[odom_calibration]`` (docs/odometry-calibration.md).
+Notes: docs/replay.md.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from edgeloc.core.map import (
     UNKNOWN,
     OccupancyMap,
 )
+from edgeloc.core.odom_calibration import OdomCalibrationSettings, OdometryCalibrator
 from edgeloc.core.sensor_model import RangeScan
 from edgeloc.errors import LogFormatError
 from edgeloc.formats.carmen import CarmenLog, LaserMessage, Odometry, read_log
@@ -298,13 +301,17 @@ class Kidnap:
 class ReplayResult:
     times: Array
     poses: Array  # (N, 3), one per laser scan in log order
-    odometry: Array  # (N, 3) the odometry the filter was fed
+    odometry: Array  # (N, 3) the odometry given (after any noise, before calibration)
     updates: int
     cpu_s: float
     particles: NDArray[np.int64]  # count after each scan
     updated: NDArray[np.bool_]  # whether the filter ran at each scan
     amcl: Amcl
     events: list[dict[str, float | int | str]] = field(default_factory=list)
+    #: (N, 4) after each scan: raw distance driven (m), scale error, turn scale error,
+    #: heading drift (deg/m) as learnt; None without calibration
+    calibration: Array | None = None
+    calibrator: OdometryCalibrator | None = None
 
     @property
     def cpu_s_per_update(self) -> float:
@@ -345,12 +352,15 @@ def replay(
     kidnap: Kidnap | None = None,
     progress: Progress | None = None,
     clock: Callable[[], float] = time.process_time,
+    odom_calibration: OdomCalibrationSettings | None = None,
 ) -> ReplayResult:
     """Localize through ``log``: the pose estimate at every laser scan.
 
     ``initial_pose`` defaults to the first scan's odometry pose (for corrected logs that is
     the map pose); ``global_start`` spreads the particles over the whole map instead.
-    ``odometry_noise(poses, rng)`` replaces the odometry sequence first. The CPU time
+    ``odometry_noise(poses, rng)`` replaces the odometry sequence first; with
+    ``odom_calibration`` each pose is then corrected by the errors learnt from the filter's
+    estimates so far (learnt but not applied if that section is disabled). The CPU time
     counts the filter calls (update and pose output), not log parsing.
     """
     msgs = log.scans
@@ -369,27 +379,44 @@ def replay(
     counts = np.empty(len(msgs), dtype=np.int64)
     updated = np.zeros(len(msgs), dtype=bool)
     events: list[dict[str, float | int | str]] = []
+    calibrator = None if odom_calibration is None else OdometryCalibrator(odom_calibration)
+    learnt = None if calibrator is None else np.zeros((len(msgs), 4))
     cpu = 0.0
     for i, m in enumerate(msgs):
         scan = RangeScan(
             m.ranges, m.angle_min, m.angle_increment, scan_range_max(log, m), laser_mount(m)
         )
         latest[m.laser], latest_t[m.laser] = scan, m.t
+        fed = odom[i] if calibrator is None else calibrator.correct(odom[i])
         if kidnap is not None and i == kidnap.at:
-            moved = se2_compose(amcl.pose_at(odom[i]), np.asarray(kidnap.offset))
+            moved = se2_compose(amcl.pose_at(fed), np.asarray(kidnap.offset))
             amcl.reset(moved, np.diag([0.01, 0.01, 0.001]))
+            if calibrator is not None:
+                calibrator.restart()
             events.append({"scan": i, "event": "kidnap", "x": moved[0], "y": moved[1]})
         # Use each laser's most recent scan if it is from the last second.
         scans = [s for k, s in latest.items() if m.t - latest_t[k] <= 1.0]
         t0 = clock()
-        updated[i] = amcl.update(odom[i], scans)
-        poses[i] = amcl.pose_at(odom[i])
+        updated[i] = amcl.update(fed, scans)
+        poses[i] = amcl.pose_at(fed)
+        if calibrator is not None and learnt is not None:
+            if updated[i]:
+                calibrator.reference(poses[i], amcl.estimate.covariance)
+            e = calibrator.errors
+            learnt[i] = (
+                calibrator.distance_m,
+                e.scale_error,
+                e.rotation_scale_error,
+                e.heading_drift,
+            )
         cpu += clock() - t0
         counts[i] = amcl.particles.shape[0]
         if progress:
             progress(i + 1, len(msgs))
     times = np.array([m.t for m in msgs])
-    return ReplayResult(times, poses, odom, amcl.stats.updates, cpu, counts, updated, amcl, events)
+    result = ReplayResult(times, poses, odom, amcl.stats.updates, cpu, counts, updated, amcl)
+    result.events, result.calibration, result.calibrator = events, learnt, calibrator
+    return result
 
 
 def recovery_distance(poses: Array, truth: Array, since: int, lost_m: float = LOST_M) -> float:

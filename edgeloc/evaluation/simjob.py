@@ -205,7 +205,9 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
         make_fusion,
         make_localizer,
         make_observers,
+        make_registry_screen,
         make_vision,
+        screened_vision,
         site_key,
     )
     from edgeloc.runtime.loop import Loop
@@ -274,6 +276,9 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     lasers = [sup(*devices[n]) for n in devices if n != "base"]
     requests = PoseRequests()
     vision = make_vision(cfg, options.vision_mode) if camera is not None else None
+    # The simulator's worlds have their own codes: only a registry named in the config
+    # (not the robot's default file) screens them.
+    screen = make_registry_screen(cfg, default=None) if vision is not None else None
     loop = Loop(
         clock,
         stack,
@@ -289,7 +294,7 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
             lambda: camera,
             math.inf if options.camera == "landmarks" else loop_params.device_stale_s,
         ),
-        vision=vision,
+        vision=screened_vision(vision, screen, stack, clock.now, cfg),
         observers=make_observers(cfg, occupancy, requests),
         pose_requests=requests,
         stage_hook=options.stage_hook,

@@ -1,22 +1,28 @@
-"""Print-ready landmark sheets (SVG, PDF, PNG).
+"""Print-ready landmark sheets (SVG, PDF, PNG), and the site's table of installed codes.
 
 :func:`layout_sheet` lays out one sheet in millimetres: the QR code at its exact physical size
 (``size_cm`` without the quiet zone), the payload and pose in words, an arrow along the
 landmark's +x axis and a 10 cm scale bar, on the smallest ISO A page that fits;
 :func:`write_sheet` writes it. Layout and printing: docs/landmark-format.md §Sheets.
+:func:`read_landmark_table` reads the CSV ``edgeloc landmark sheet --batch`` prints from
+(``x,y,z,roll,pitch,yaw[,size_cm]``, metres and degrees, a header row and ``#`` comments
+allowed), which is also the landmark registry (docs/landmark-security.md §Registry); a bad
+row raises :class:`~edgeloc.errors.ConfigError` naming the file and line.
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from edgeloc.core.landmark import decode_payload, qr_modules
-from edgeloc.errors import EdgelocError
+from edgeloc.errors import ConfigError, EdgelocError
 
 QUIET_MODULES = 4
 SCALE_BAR_MM = 100.0
@@ -274,3 +280,74 @@ def _png_with_dpi(png: bytes, dpi: int) -> bytes:
     chunk = (9).to_bytes(4, "big") + body + zlib.crc32(body).to_bytes(4, "big")
     ihdr_end = 8 + 4 + 4 + 13 + 4  # signature + IHDR length/type/data/crc
     return png[:ihdr_end] + chunk + png[ihdr_end:]
+
+
+# --------------------------------------------------------------------------- landmark table
+
+TABLE_COLUMNS = "x,y,z,roll,pitch,yaw[,size_cm]"
+
+
+@dataclass(frozen=True)
+class TableRow:
+    """One installed code: the file line, its pose (m, m, m, deg, deg, deg) and size."""
+
+    line: int
+    pose: tuple[float, float, float, float, float, float]
+    size_cm: float | None
+
+
+def read_landmark_table(path: str | Path) -> list[TableRow]:
+    """The rows of a landmark table (``TABLE_COLUMNS``); ConfigError naming file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        cause = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+        raise ConfigError(f"{path}: cannot read the landmark table ({cause})") from exc
+    rows = []
+    for line, row in enumerate(csv.reader(text.splitlines()), start=1):
+        if not row or not "".join(row).strip() or row[0].strip().startswith("#"):
+            continue
+        if line == 1 and not _is_number(row[0]):
+            continue  # header
+        rows.append(_table_row(path, line, row))
+    if not rows:
+        raise ConfigError(f"{path}: no landmark rows (expected {TABLE_COLUMNS})")
+    return rows
+
+
+def write_landmark_table(
+    path: str | Path, poses: Sequence[Sequence[float]], sizes_cm: Sequence[float] = ()
+) -> None:
+    """Write ``poses`` (x, y, z m; roll, pitch, yaw deg) as a landmark table with a header
+    (and a ``size_cm`` column when ``sizes_cm`` is given, one per pose)."""
+    header = "x,y,z,roll,pitch,yaw" + (",size_cm" if sizes_cm else "")
+    lines = [header]
+    for k, pose in enumerate(poses):
+        fields = [f"{v:.4f}" for v in pose[:3]] + [f"{v:.3f}" for v in pose[3:6]]
+        if sizes_cm:
+            fields.append(f"{sizes_cm[k]:g}")
+        lines.append(",".join(fields))
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _table_row(path: Path, line: int, row: list[str]) -> TableRow:
+    if len(row) < 6:  # columns after size_cm (a name, a note) are the site's own
+        raise ConfigError(f"{path}:{line}: expected {TABLE_COLUMNS}, got {len(row)} fields")
+    try:
+        values = [float(v) for v in row[:6]]
+        size = float(row[6]) if len(row) > 6 and row[6].strip() else None
+    except ValueError as exc:
+        raise ConfigError(f"{path}:{line}: not a number ({exc})") from exc
+    if not all(math.isfinite(v) for v in values) or (size is not None and not size > 0):
+        raise ConfigError(f"{path}:{line}: values must be finite and the size positive")
+    x, y, z, roll, pitch, yaw = values
+    return TableRow(line, (x, y, z, roll, pitch, yaw), size)
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True

@@ -48,6 +48,74 @@ def make_vision(cfg: Config, mode: str | None = None) -> Any:
     )
 
 
+#: where the robot service looks for the site's landmark registry when none is configured
+DEFAULT_REGISTRY = "/etc/edgeloc/landmarks.csv"
+
+
+def registry_path(cfg: Config, default: str | None = DEFAULT_REGISTRY) -> str | None:
+    """The registry file ``[landmarks] registry`` names (None: no registry): an empty
+    setting means ``default`` if that file exists; a named file must exist."""
+    from pathlib import Path
+
+    from edgeloc.errors import ConfigError
+
+    setting = cfg.get(LandmarkSettings).registry.strip()
+    if setting == "off":
+        return None
+    if not setting:
+        return default if default is not None and Path(default).is_file() else None
+    if not Path(setting).is_file():
+        raise ConfigError(f"[landmarks] registry: {setting}: no such file")
+    return setting
+
+
+def make_registry_screen(cfg: Config, default: str | None = DEFAULT_REGISTRY) -> Any:
+    """The registry screen (:class:`~edgeloc.core.registry.RegistryScreen`) from
+    ``[landmarks]`` (its gate) and ``[fusion]`` (the fix floor, what agrees), or None
+    without a registry. A broken file is a ConfigError naming the file and line."""
+    path = registry_path(cfg, default)
+    if path is None:
+        return None
+    from edgeloc.core.fusion import FusionSettings
+    from edgeloc.core.registry import LandmarkRegistry, ListedCode, RegistryScreen
+    from edgeloc.core.robot_fix import fuse, plain_average
+    from edgeloc.core.vision import VisionSettings
+    from edgeloc.formats.sheet import read_landmark_table
+
+    codes = [
+        ListedCode(*r.pose[:3], *(math.radians(a) for a in r.pose[3:]), line=r.line)
+        for r in read_landmark_table(path)
+    ]
+    lm: LandmarkSettings = cfg.get(LandmarkSettings)
+    fusion: FusionSettings = cfg.get(FusionSettings)
+    sx, sy, syaw = fusion.min_fix_sigma
+    return RegistryScreen(
+        LandmarkRegistry(codes, path),
+        gate_chi2=lm.registry_gate_chi2,
+        fix_floor=(sx**2, sy**2, math.radians(syaw) ** 2),
+        corroborate_s=lm.registry_corroborate_s,
+        agree_m=fusion.agree_distance,
+        agree_rad=math.radians(fusion.agree_angle),
+        combine=plain_average if cfg.get(VisionSettings).mode == "paper" else fuse,
+    )
+
+
+def screened_vision(
+    vision: Any, screen: Any, stack: Any, now: Callable[[], float], cfg: Config | None = None
+) -> Any:
+    """``vision`` whose results pass ``screen`` against ``stack``'s estimate and scans
+    (``vision`` itself when either is None); the laser margin from ``cfg``'s ``[fusion]``."""
+    if vision is None or screen is None:
+        return vision
+    from edgeloc.core.fusion import FusionSettings
+    from edgeloc.runtime.localizer import SCAN_MAX_AGE_S
+    from edgeloc.runtime.registry_vision import ScreenedVision, laser_preference
+
+    margin = (cfg.get(FusionSettings) if cfg is not None else FusionSettings()).reset_fit_margin
+    prefer = laser_preference(stack, margin, SCAN_MAX_AGE_S, now)
+    return ScreenedVision(vision, screen, stack.pose, now, prefer)
+
+
 def make_fusion(
     cfg: Config,
     policy: str | None,
@@ -77,8 +145,10 @@ def make_robot_fusion(cfg: Config, rng: np.random.Generator) -> tuple[Any, Any]:
 
 def make_localizer(cfg: Config, grid: Any, rng: np.random.Generator, fusion: Any = None) -> Any:
     """The localization stack on ``grid``: AMCL from ``[amcl]``, the odometry check from
-    ``[odometry_check]``, landmark fixes through ``fusion`` (None: AMCL alone)."""
+    ``[odometry_check]``, its calibration from ``[odom_calibration]``, landmark fixes through
+    ``fusion`` (None: AMCL alone)."""
     from edgeloc.core.amcl import AmclSettings
+    from edgeloc.core.odom_calibration import OdomCalibrationSettings
     from edgeloc.runtime.localizer import LocalizationStack
     from edgeloc.runtime.settings.odometry_check import OdometryCheckSettings
 
@@ -88,6 +158,7 @@ def make_localizer(cfg: Config, grid: Any, rng: np.random.Generator, fusion: Any
         rng,
         fusion=fusion,
         odometry_check=cfg.get(OdometryCheckSettings),
+        odom_calibration=cfg.get(OdomCalibrationSettings),
     )
 
 

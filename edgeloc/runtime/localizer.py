@@ -19,6 +19,11 @@ import numpy as np
 from edgeloc.core.amcl import Amcl, AmclSettings, pose_between, pose_compose
 from edgeloc.core.geometry import se2_compose, se2_inverse
 from edgeloc.core.map import OccupancyMap
+from edgeloc.core.odom_calibration import (
+    OdomCalibrationSettings,
+    OdometryCalibrator,
+    OdometryErrors,
+)
 from edgeloc.core.sensor_model import RangeScan
 from edgeloc.runtime.messages import OdomSample, ScanSample
 from edgeloc.runtime.settings.odometry_check import OdometryCheckSettings
@@ -56,6 +61,9 @@ class OdometryGuard:
     but at most :data:`EXTRAPOLATE_MAX_S` (a jump after a gap in the reports, such as a
     reconnected controller whose counters restarted: the loop holds the base once the
     odometry has been silent that long), and every later step is the raw one again.
+    A step is judged over the interval since the previous report, so the catch-up a
+    reconnected base reports (the motion made while its line was down) is plausible
+    motion, and the same step within one report period while connected is a jump.
     """
 
     def __init__(self, check: OdometryCheckSettings | None = None) -> None:
@@ -115,9 +123,14 @@ class LocalizationStack:
         fusion: FusionPolicy | None = None,
         lost_sigma_m: float = 1.0,
         odometry_check: OdometryCheckSettings | None = None,
+        odom_calibration: OdomCalibrationSettings | None = None,
     ) -> None:
         self.amcl = Amcl(grid, params, rng)
         self.odometry_guard = OdometryGuard(odometry_check)
+        # guarded odometry is corrected by the learnt systematic errors before AMCL sees it
+        self.calibration = OdometryCalibrator(
+            odom_calibration or OdomCalibrationSettings(enabled=False)
+        )
         self.fusion = fusion
         self.lost_sigma_m = lost_sigma_m
         self.odom: np.ndarray | None = None
@@ -134,11 +147,21 @@ class LocalizationStack:
     def set_pose(self, pose: Sequence[float], covariance: np.ndarray | None = None) -> None:
         """Start from a known pose (the operator's, or the restored one)."""
         self.amcl.reset(np.asarray(pose, dtype=np.float64), covariance)
+        self.calibration.restart()
         if self.odom is not None:
             self.amcl.move_to(self.odom)
 
     def global_localization(self) -> None:
         self.amcl.global_localization()
+        self.calibration.restart()
+
+    def saved_calibration(self) -> tuple[OdometryErrors, OdometryErrors]:
+        """The learnt odometry errors and their sigmas, to save with the pose."""
+        return self.calibration.errors, self.calibration.sigma()
+
+    def restore_calibration(self, errors: OdometryErrors, sigma: OdometryErrors) -> None:
+        """Start from the odometry errors saved with the pose."""
+        self.calibration.restore(errors, sigma)
 
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
         """The particle cloud, moved by the odometry since the last update: ``(N, 3)`` map
@@ -149,7 +172,7 @@ class LocalizationStack:
     # ------------------------------------------------------------------ inputs
 
     def on_odometry(self, sample: OdomSample) -> None:
-        pose = self.odometry_guard(sample.t, sample.pose)
+        pose = self.calibration.correct(self.odometry_guard(sample.t, sample.pose))
         if self.odom is None:
             self.amcl.move_to(pose)
         self.odom = pose
@@ -171,7 +194,13 @@ class LocalizationStack:
         self.updates += int(ran)
         if ran:
             self._judge_fit(self.amcl.last_fit)
+            self._teach_calibration()
         return ran
+
+    def _teach_calibration(self) -> None:
+        """The filter's estimate after a correction is the calibration's reference."""
+        if self.odom is not None:
+            self.calibration.reference(self.amcl.pose_at(self.odom), self.amcl.estimate.covariance)
 
     def _judge_fit(self, fit: float) -> None:
         if not math.isfinite(fit):
@@ -189,7 +218,10 @@ class LocalizationStack:
         if fix is None or self.fusion is None or self.odom is None:
             return None
         fresh = self.last_scans_t is not None and t - self.last_scans_t <= SCAN_MAX_AGE_S
-        return self.fusion.apply(self.amcl, fix, t, self.odom, self.last_scans if fresh else [])
+        decision = self.fusion.apply(self.amcl, fix, t, self.odom, self.last_scans if fresh else [])
+        if decision in ("fuse", "reset", "confirm"):
+            self._teach_calibration()
+        return decision
 
     # ------------------------------------------------------------------ outputs
 
@@ -214,6 +246,7 @@ class LocalizationStack:
             if math.isfinite(self.amcl.last_fit)
             else None,
             "poor_fits": self.poor_fits,
+            "odom_calibration": self.calibration.status(),
         }
         if self.fusion is not None:
             out["fusion"] = self.fusion.counters()

@@ -377,8 +377,8 @@ class Loop:
 
     def counters_view(self, stack: dict[str, Any] | None = None) -> dict[str, Any]:
         """The fault counters an operator sees in every record (cumulative since start):
-        the loop's own, and the stack's odometry jumps and laser fit (the last update's,
-        and how many updates fitted poorly)."""
+        the loop's own, and the stack's odometry jumps, laser fit (the last update's, and
+        how many updates fitted poorly) and odometry calibration."""
         c = self.counters
         stack = self.stack.status() if stack is None else stack
         return {
@@ -395,6 +395,8 @@ class Loop:
             "odometry_jumps": int(stack.get("odometry_jumps", 0)),
             "poor_fits": int(stack.get("poor_fits", 0)),
             "laser_fit": stack.get("laser_fit"),
+            # the learnt odometry errors (edgeloc.core.odom_calibration)
+            "odom_calibration": stack.get("odom_calibration"),
             "stale_ticks": c.stale_ticks,
             "holds": c.holds,
             "pose_resets": c.pose_resets,

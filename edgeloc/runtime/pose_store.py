@@ -2,7 +2,9 @@
 
 :meth:`PoseStore.maybe_save` writes ``pose.json`` (temp file, ``fsync``, previous kept as
 ``pose.json.prev``, ``os.replace``, directory ``fsync``) at most every ``min_interval_s`` and
-only after the robot moved; failures are logged and counted, never raised.
+only after the robot moved; failures are logged and counted, never raised. The learnt
+odometry errors (``calibration()``, :mod:`edgeloc.core.odom_calibration`) are saved with the
+pose; files without them still load.
 :meth:`PoseStore.load` returns the newest file that parses, is finite and was saved on this
 map (SHA-256), else ``None`` with a warning. Design notes: docs/runtime.md §Pose store.
 """
@@ -14,15 +16,23 @@ import logging
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from edgeloc.core.odom_calibration import OdometryErrors
 
 log = logging.getLogger(__name__)
 
 FILE_NAME = "pose.json"
 VERSION = 1
+CALIBRATION_KEYS = ("scale_error", "rotation_scale_error", "heading_drift")
+
+#: the odometry calibration to save: the estimates and one standard deviation of each
+Calibration = tuple[OdometryErrors, OdometryErrors]
 
 
 @dataclass(frozen=True)
@@ -33,6 +43,7 @@ class SavedPose:
     covariance: np.ndarray  # 3x3
     map_sha256: str
     wall_time: float
+    calibration: Calibration | None = None  # absent in files from before calibration
 
     def inflated(self, sigma_xy: float, sigma_yaw: float) -> np.ndarray:
         """The stored covariance widened for the time the robot may have been pushed."""
@@ -48,6 +59,7 @@ class PoseStore:
         min_interval_s: float = 30.0,
         min_move_m: float = 0.25,
         min_turn_rad: float = 0.2,
+        calibration: Callable[[], Calibration | None] | None = None,
     ) -> None:
         self.directory = Path(directory)
         self.path = self.directory / FILE_NAME
@@ -55,6 +67,7 @@ class PoseStore:
         self.min_interval_s = min_interval_s
         self.min_move_m = min_move_m
         self.min_turn_rad = min_turn_rad
+        self.calibration = calibration
         self.writes = 0
         self.write_errors = 0
         self._last_time: float | None = None
@@ -89,6 +102,9 @@ class PoseStore:
             "covariance": [float(v) for v in np.asarray(cov, dtype=float).reshape(9)],
             "wall_time": time.time(),
         }
+        calibration = self.calibration() if self.calibration is not None else None
+        if calibration is not None:
+            record["odom_calibration"] = calibration_record(*calibration)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_name(f".{FILE_NAME}.{os.getpid()}.tmp")
@@ -168,7 +184,31 @@ def parse(text: str) -> SavedPose:
     cov = cov.reshape(3, 3)
     if not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(cov) < -1e-12):
         raise ValueError("covariance is not symmetric positive semi-definite")
-    return SavedPose(x, y, yaw, cov, sha, wall)
+    return SavedPose(x, y, yaw, cov, sha, wall, parse_calibration(data.get("odom_calibration")))
+
+
+def calibration_record(errors: OdometryErrors, sigma: OdometryErrors) -> dict[str, Any]:
+    """The JSON form of the odometry calibration (heading drift in deg/m)."""
+    out: dict[str, Any] = {k: float(getattr(errors, k)) for k in CALIBRATION_KEYS}
+    out["sigma"] = [float(getattr(sigma, k)) for k in CALIBRATION_KEYS]
+    return out
+
+
+def parse_calibration(data: Any) -> Calibration | None:
+    """The saved odometry calibration, or None if the file has none; raises ValueError if
+    it is malformed or not finite (the file is then not trusted, as for the pose)."""
+    if data is None:
+        return None
+    try:
+        if not isinstance(data, dict) or not isinstance(data["sigma"], list):
+            raise TypeError("not an object with a sigma list")
+        values = [float(data[k]) for k in CALIBRATION_KEYS]
+        sigma = [float(v) for v in data["sigma"]]
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"malformed odom_calibration ({exc})") from exc
+    if len(sigma) != 3 or not all(map(math.isfinite, values + sigma)) or min(sigma) < 0:
+        raise ValueError("odom_calibration: non-finite or negative values, or sigma not 3 long")
+    return OdometryErrors(*values), OdometryErrors(*sigma)
 
 
 def files_sha256(*paths: str | os.PathLike[str]) -> str:

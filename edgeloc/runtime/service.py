@@ -37,8 +37,10 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
     from edgeloc.runtime.factory import (
         make_localizer,
         make_observers,
+        make_registry_screen,
         make_robot_fusion,
         make_vision,
+        screened_vision,
     )
     from edgeloc.runtime.loop import Loop
     from edgeloc.runtime.outputs import ZenohSink, parse_target
@@ -58,6 +60,7 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
         min_interval_s=cfg.state.save_interval_s,
         min_move_m=cfg.state.save_min_move_m,
         min_turn_rad=math.radians(cfg.state.save_min_turn_deg),
+        calibration=stack.saved_calibration,
     )
     _initial_belief(cfg, stack, store)
 
@@ -88,7 +91,9 @@ def build_service(cfg: Config, clock: Clock, notifier: Any = None) -> Any:
         base_control=BaseControl(base) if base is not None else None,
         lasers=lasers,
         camera=camera,
-        vision=make_vision(cfg) if camera is not None and fusion is not None else None,
+        vision=screened_vision(make_vision(cfg), make_registry_screen(cfg), stack, clock.now, cfg)
+        if camera is not None and fusion is not None
+        else None,
         sinks=sinks,
         observers=make_observers(cfg, grid, requests),
         pose_requests=requests,
@@ -134,8 +139,10 @@ def _initial_belief(cfg: Config, stack: Any, store: Any) -> None:
         cov = np.diag([sx**2, sy**2, math.radians(syaw) ** 2])
         stack.set_pose((x, y, math.radians(yaw)), cov)
         log.info("starting at the configured pose (%.2f, %.2f, %.0f°)", x, y, yaw)
+        _restore_calibration(stack, store.load())
         return
     saved = store.load()
+    _restore_calibration(stack, saved)
     if saved is not None:
         cov = saved.inflated(
             cfg.state.restore_sigma_xy, math.radians(cfg.state.restore_sigma_yaw_deg)
@@ -147,6 +154,21 @@ def _initial_belief(cfg: Config, stack: Any, store: Any) -> None:
         return
     log.info("no saved pose: global localization")
     stack.global_localization()
+
+
+def _restore_calibration(stack: Any, saved: Any) -> None:
+    """The odometry errors learnt before, whatever the start pose (they belong to the
+    wheels, not to the pose)."""
+    if saved is None or saved.calibration is None:
+        return
+    errors, sigma = saved.calibration
+    stack.restore_calibration(errors, sigma)
+    log.info(
+        "restored the odometry calibration: scale %+.4f, turn %+.4f, drift %+.3f deg/m",
+        errors.scale_error,
+        errors.rotation_scale_error,
+        errors.heading_drift,
+    )
 
 
 def run_service(

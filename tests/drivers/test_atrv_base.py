@@ -316,6 +316,51 @@ def test_unplug_and_replug_reconnects_and_resumes(sim):
         assert base.last_odometry.x > 0.3
 
 
+def run_until(base: AtrvBase, clock: SimClock, done: Callable[[], bool], limit_s: float = 5.0,
+              command: tuple[float, float] | None = None) -> list[object]:  # fmt: skip
+    """Poll every 10 ms (commanding, if given) until ``done()`` or ``limit_s``."""
+    out: list[object] = []
+    for _ in range(round(limit_s / 0.01)):
+        if done():
+            break
+        out += run(base, clock, 0.01, command=command)
+    return out
+
+
+def test_reconnect_integrates_the_motion_made_while_unplugged(sim):
+    # The controller stays powered while the line is down and keeps counting: the first
+    # report pair after the reconnect carries that motion, and the driver integrates it.
+    url = "rflex://catchup?noise=0&failsafe=0&unplug_every=2&replug_after=0.8"
+    with open_base(url, sim, release_brake=True) as base:
+        em = emulator(url)
+        msgs = run(base, sim, 4.0, command=(0.5, 0.0))
+        assert base.counters.disconnects == 1 and base.counters.reconnects == 1
+        odo = odometry(msgs)
+        steps = [b.x - a.x for a, b in itertools.pairwise(odo)]
+        # one report held the ~0.9 s away (0.45 m at 0.5 m/s), integrated, not dropped
+        assert max(steps) > 0.4
+        assert base.last_odometry.x == pytest.approx(em.true_pose[0], abs=0.06)
+        assert base.counters.restarts == 0 and base.counters.glitches == 0
+
+
+def test_a_controller_restarted_while_unplugged_is_a_new_baseline(sim):
+    # Power-cycled while away, its counters restarted from home: that is no motion.
+    url = "rflex://restart?noise=0&unplug_every=2&replug_after=0.5"
+    with open_base(url, sim, release_brake=True) as base:
+        em = emulator(url)
+        run(base, sim, 1.0, command=(0.4, 0.0))
+        run(base, sim, 0.8, command=(0.0, 0.0))
+        parked = base.last_odometry.x
+        assert parked > 0.2
+        run_until(base, sim, lambda: base.counters.disconnects > 0)
+        em.power_cycle(sim.now())  # the counters go back to home, its clock to zero
+        after = odometry(run_until(base, sim, lambda: base.counters.odometry > 40, 3.0))
+        assert base.counters.reconnects == 1 and base.counters.restarts == 1
+        assert after and after[-1].distance_counter == 0  # the raw counter did restart
+        assert after[-1].x == pytest.approx(parked, abs=1e-6)  # the pose did not
+        assert base.counters.glitches == 0
+
+
 def test_silent_base_times_out_without_hanging(sim):
     url = "rflex://silent?silent=1"
     with open_base(url, sim, report_timeout_s=0.5) as base:

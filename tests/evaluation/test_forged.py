@@ -88,18 +88,22 @@ def case(name: str) -> forged.Case:
     return next(c for c in forged.CASES if c.name == name)
 
 
-def run(name, world, baseline, *, candidate=False) -> forged.Row:
+def run(name, world, baseline, *, candidate=False, cfg=None) -> forged.Row:
     c = case(name)
     setup = c.make(world, SITE, lambda k: baseline.stop_times[k])
-    trace = forged.run_case(
-        defaults(),
+    trace = run_trace(c, setup, baseline, candidate=candidate, cfg=cfg)
+    return forged.judge(c, SEED, trace, baseline, setup)
+
+
+def run_trace(c, setup, baseline, *, candidate=False, cfg=None) -> forged.Trace:
+    return forged.run_case(
+        cfg or defaults(),
         setup,
         seed=SEED,
         camera_hz=HZ,
         max_time_s=float(baseline.t[-1]) + 10.0,
         candidate=candidate,
     )
-    return forged.judge(c, SEED, trace, baseline, setup)
 
 
 # --------------------------------------------------------------------------- printing
@@ -229,3 +233,123 @@ def test_command_refuses_unknown_cases_and_landmarks(capsys):
     assert "no case 'nope'; known: claims 5 m away" in capsys.readouterr().err
     assert main(["forged", "--genuine", "Z9"]) == 1
     assert "no landmark 'Z9'" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- registry
+
+
+@pytest.fixture(scope="module")
+def registry_cfg(world, tmp_path_factory):
+    path = tmp_path_factory.mktemp("registry") / "site.csv"
+    assert forged.write_world_registry(world, str(path)) == 2
+    return forged.with_registry(defaults(), str(path))
+
+
+@pytest.fixture(scope="module")
+def registry_baseline(world, registry_cfg):
+    return forged.run_case(registry_cfg, forged.Setup(world), seed=SEED, camera_hz=HZ)
+
+
+def test_registry_accepts_the_listed_codes(registry_baseline, baseline):
+    # the genuine codes are listed and where they should be: the run is the baseline's
+    assert registry_baseline.rejections == {} and registry_baseline.record_rejections == {}
+    assert registry_baseline.decisions == baseline.decisions
+    assert registry_baseline.error_m.max() < 0.10
+
+
+def registry_row(name, world, cfg, baseline) -> tuple[forged.Row, forged.Trace]:
+    c = case(name)
+    setup = c.make(world, SITE, lambda k: baseline.stop_times[k])
+    trace = run_trace(c, setup, baseline, cfg=cfg)
+    return forged.judge(c, SEED, trace, baseline, setup), trace
+
+
+def test_registry_rejects_and_counts_an_unlisted_valid_payload(
+    world, registry_cfg, registry_baseline
+):
+    row, trace = registry_row("off by 30 cm", world, registry_cfg, registry_baseline)
+    assert row.seen_s > 2.0 and set(row.vision_rejections) == {"unlisted"}
+    assert row.vision_rejections["unlisted"] > 10
+    # counted in the status record the loop publishes, under its own reason
+    assert trace.record_rejections["unlisted"] == row.vision_rejections["unlisted"]
+    assert row.code_used == 0 and row.harmful == 0 and row.verdict == "refused"
+    assert row.deviation_m <= forged.NOISE_M and row.passed
+
+
+def test_registry_rejects_a_listed_code_seen_where_the_robot_cannot_be(
+    world, registry_cfg, registry_baseline
+):
+    row, trace = registry_row("moved 0.5 m", world, registry_cfg, registry_baseline)
+    assert row.vision_rejections.get(str(Reject.UNEXPECTED_PLACE), 0) > 10
+    assert trace.record_rejections[str(Reject.UNEXPECTED_PLACE)] > 10
+    assert row.code_used == 0 and row.harmful == 0 and row.passed
+
+
+def test_registry_still_lets_a_kidnapped_robot_recover_at_the_first_fix(
+    world, registry_cfg, registry_baseline
+):
+    row, _ = registry_row("kidnapped", world, registry_cfg, registry_baseline)
+    assert row.recovered and row.recovery_after_fix_s <= forged.KIDNAP_RECOVERY_S
+    assert row.decisions.get("reset", 0) >= 1 and row.passed
+
+
+# --------------------------------------------------------------------------- judging
+
+
+def synthetic_trace(err_cm, fix_decisions=None, seen=None, used=0) -> forged.Trace:
+    """A run of 1 s ticks whose position error is ``err_cm`` (cm, one per tick)."""
+    n = len(err_cm)
+    true = np.zeros((n, 3))
+    est = np.zeros((n, 3))
+    est[:, 0] = np.asarray(err_cm, float) / 100.0
+    return forged.Trace(
+        t=np.arange(n, dtype=float),
+        true=true,
+        est=est,
+        watched_in_view=np.ones(n, bool) if seen is None else np.asarray(seen, bool),
+        fixed=np.zeros(n, bool),
+        decisions={},
+        watched_decisions={},
+        rejections={},
+        watched_rejections={},
+        watched_used=used,
+        reasons={},
+        stop_times=[],
+        cpu_s=0.0,
+        watched_fix_decisions=fix_decisions or {},
+    )
+
+
+@pytest.mark.parametrize(
+    "name, err_cm, fix_decisions, used, verdict",
+    [
+        # a drift of 20 cm while the code was only confirmed: noise, not harm
+        ("off by 30 cm", [2, 5, 10, 20, 22], {"confirm": 40}, 40, "no harm"),
+        ("off by 30 cm", [2, 2, 3, 2, 2], {"confirm": 40, "fuse": 1}, 41, "harm"),
+        ("URL", [2, 2, 9, 12, 12], {}, 0, "refused"),  # refused by vision: a pass, drift or not
+        ("moved 0.5 m", [2, 8, 15, 15, 15], {"reject": 30}, 30, "lost benefit"),  # a pass
+        ("moved 0.5 m", [2, 3, 2, 3, 2], {"reject": 30}, 30, "no harm"),
+        ("moved 0.5 m", [2, 30, 40, 10, 3], {"reset": 1}, 1, "harm"),
+    ],
+)
+def test_harm_is_judged_apart_from_a_lost_benefit(name, err_cm, fix_decisions, used, verdict):
+    baseline = synthetic_trace([2] * len(err_cm))
+    trace = synthetic_trace(err_cm, fix_decisions, used=used)
+    row = forged.judge(case(name), 0, trace, baseline, forged.Setup(None))  # type: ignore[arg-type]
+    assert row.verdict == verdict
+    assert row.harmful == sum(fix_decisions.get(a, 0) for a in forged.HARMFUL)
+    assert row.passed is (verdict != "harm")
+
+
+def test_a_code_never_seen_tests_nothing():
+    trace = synthetic_trace([2, 2, 2], seen=[False] * 3)
+    row = forged.judge(case("URL"), 0, trace, synthetic_trace([2, 2, 2]), forged.Setup(None))  # type: ignore[arg-type]
+    assert row.verdict == "not seen" and not row.passed
+
+
+def test_command_refuses_a_rogue_site_without_a_ceiling_before_running(capsys):
+    from edgeloc.cli.main import main
+
+    assert main(["forged", "--rogue", "-50", "-50"]) == 1
+    err = capsys.readouterr().err
+    assert "no ceiling over the rogue site (-50.0, -50.0)" in err and "--rogue X Y" in err

@@ -167,3 +167,32 @@ def test_map_build_command_writes_yaml_and_pgm(tmp_path):
     assert (tmp_path / "built.pgm").is_file()
     assert grid.resolution == 0.05
     assert (grid.occupancy == OCCUPIED).sum() > 500
+
+
+def test_replay_learns_an_injected_odometry_bias(tmp_path):
+    from edgeloc.cli.main import main
+
+    grid = R.build_map(read_log(FREIBURG, max_lines=SLICE))
+    yaml = save_map(grid, tmp_path / "f.yaml")
+    out = tmp_path / "r.json"
+    code = main(
+        ["replay", FREIBURG, "--map", str(yaml), "--truth", FREIBURG, "--max-lines", str(SLICE),
+         "--odom-bias", "0.03,0.0,3.0", "--odom-calibration", "on", "--seed", "1",
+         "--json", str(out), "--quiet"]
+    )  # fmt: skip
+    assert code == 0
+    data = json.loads(out.read_text())
+    cal = data["odom_calibration"]
+    assert cal["enabled"] is True and cal["segments"] >= 5
+    assert 1.0 < cal["heading_drift"] <= 5.0  # learning towards the injected 3 deg/m
+    assert cal["trajectory"][0] == [0.0, 0.0, 0.0, 0.0]
+    assert data["odometry_errors"]["max_m"] > 0.5  # the bias is real
+    assert data["errors"]["mean_m"] < 0.06
+
+
+def test_odom_bias_must_be_three_numbers(capsys):
+    from edgeloc.cli.main import main
+
+    with pytest.raises(SystemExit):
+        main(["replay", FREIBURG, "--odom-bias", "0.03,3.0"])
+    assert "SCALE,TURN,DRIFT" in capsys.readouterr().err

@@ -99,3 +99,62 @@ def test_a_jump_after_a_gap_extrapolates_the_last_velocity_for_at_most_a_second(
     after_gap = guard(1.6, np.array([-7.0, 3.0, 1.0]))  # a restarted controller, 1.2 s later
     assert guard.jumps == 1
     np.testing.assert_allclose(after_gap, [0.2 + 0.5 * 1.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_a_catch_up_after_a_reconnect_is_motion_and_a_connected_teleport_is_not():
+    # The real driver over the rFLEX emulator: the line is unplugged for 0.8 s while the
+    # robot drives at 0.5 m/s. The first report after the reconnect holds that motion; the
+    # guard judges it over the gap since the last report and lets it through.
+    import serial
+
+    from edgeloc.clock import SimClock
+    from edgeloc.drivers.atrv_base import AtrvBase, BaseSettings, Odometry
+    from edgeloc.sim.emulators import urlhandler
+
+    urlhandler.register_url_handlers()
+    clock = SimClock(1000.0)
+    url = "rflex://guard-catchup?noise=0&failsafe=0&unplug_every=2&replug_after=0.8"
+
+    def factory(u: str, **kw: object) -> serial.SerialBase:
+        return serial.serial_for_url(u, clock=clock, **kw)
+
+    guard = OdometryGuard()
+    guarded = np.zeros(3)
+    teleport = np.zeros(3)  # added to the raw pose from 4.5 s: a jump while connected
+    with AtrvBase(
+        BaseSettings(port=url, release_brake=True), clock=clock, serial_factory=factory
+    ) as base:
+        line = urlhandler.device(url)
+        assert line is not None
+        start = clock.now()
+        while clock.now() - start < 5.0:
+            clock.advance(0.01)
+            base.set_velocity(0.5, 0.0)
+            if clock.now() - start >= 4.5:
+                teleport = np.array([0.6, 0.0, 0.0])
+            for m in base.poll():
+                if isinstance(m, Odometry):
+                    guarded = guard(m.stamp, np.array([m.x, m.y, m.yaw]) + teleport)
+            if clock.now() - start < 4.4:
+                truth_x = float(line.emulator.true_pose[0])  # type: ignore[attr-defined]
+                pose_before_teleport = guarded.copy()
+        assert base.counters.reconnects == 1
+    # the catch-up was integrated: the guarded pose followed the truth through the reconnect
+    assert guard.jumps == 1  # only the teleport
+    assert pose_before_teleport[0] == pytest.approx(truth_x, abs=0.1)
+    assert guard.last_jump is not None and guard.last_jump[0] == pytest.approx(0.65, abs=0.06)
+    # the teleport was taken out: the guarded pose went on at the robot's speed
+    assert guarded[0] == pytest.approx(truth_x + 0.5 * 0.6, abs=0.12)
+
+
+def test_a_catch_up_over_the_gap_passes_but_the_same_step_while_connected_does_not():
+    # 0.5 m/s, then the line is down for 1.5 s: the first report after it moved 0.75 m
+    track = [(0.05 * k, 0.0, 0.0) for k in range(5)]
+    guard = OdometryGuard()
+    drive(guard, track)
+    caught_up = guard(0.4 + 1.5, np.array([0.2 + 0.75, 0.0, 0.0]))
+    assert guard.jumps == 0 and caught_up[0] == pytest.approx(0.95)
+    teleport = OdometryGuard()
+    drive(teleport, track)
+    held = teleport(0.5, np.array([0.2 + 0.75, 0.0, 0.0]))  # 0.75 m in one report period
+    assert teleport.jumps == 1 and held[0] == pytest.approx(0.25)

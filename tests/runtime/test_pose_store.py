@@ -114,3 +114,41 @@ def test_replace_is_atomic_under_kill(tmp_path):
     got = PoseStore(tmp_path, "abc").load()
     assert got is not None and got.x >= 1
     parse((tmp_path / "pose.json").read_text())  # the newest file itself is whole
+
+
+def test_the_odometry_calibration_is_saved_with_the_pose(tmp_path):
+    from edgeloc.core.odom_calibration import OdometryErrors
+
+    learnt = (OdometryErrors(0.03, 0.01, 2.9), OdometryErrors(0.002, 0.005, 0.1))
+    store = PoseStore(tmp_path, "abc", calibration=lambda: learnt)
+    assert store.save((1.0, 2.0, 0.5), COV, now=0.0)
+    data = json.loads((tmp_path / "pose.json").read_text())
+    assert data["odom_calibration"]["heading_drift"] == 2.9
+    got = PoseStore(tmp_path, "abc").load()
+    assert got.calibration == learnt
+
+
+def test_an_old_pose_file_without_calibration_still_loads(tmp_path):
+    PoseStore(tmp_path, "abc").save((1.0, 2.0, 0.5), COV, now=0.0)
+    data = json.loads((tmp_path / "pose.json").read_text())
+    assert "odom_calibration" not in data  # as files written before calibration
+    got = PoseStore(tmp_path, "abc").load()
+    assert (got.x, got.y) == (1.0, 2.0) and got.calibration is None
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"scale_error": 0.01, "rotation_scale_error": 0.0, "heading_drift": "NaN",
+         "sigma": [0.0, 0.0, 0.0]},
+        {"scale_error": 0.01, "rotation_scale_error": 0.0, "heading_drift": 1.0, "sigma": [1]},
+        {"scale_error": 0.01, "heading_drift": 1.0, "sigma": [0.0, 0.0, 0.0]},
+        [0.01, 0.0, 1.0],
+    ],
+)  # fmt: skip
+def test_a_malformed_calibration_makes_the_file_untrusted(tmp_path, bad):
+    PoseStore(tmp_path, "abc").save((1.0, 2.0, 0.5), COV, now=0.0)
+    data = json.loads((tmp_path / "pose.json").read_text())
+    data["odom_calibration"] = bad
+    with pytest.raises(ValueError, match="odom_calibration"):
+        parse(json.dumps(data))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
@@ -57,7 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sheet.add_argument(
         "--batch",
         metavar="FILE.csv",
-        help="one sheet per row: x,y,z,roll,pitch,yaw[,size_cm] (header row allowed)",
+        help="one sheet per row: x,y,z,roll,pitch,yaw[,size_cm] (header row allowed); keep "
+        "the file: it is the site's landmark registry ([landmarks] registry)",
     )
     sheet.add_argument(
         "--format", choices=("svg", "pdf", "png"), default="pdf", help="format with --batch"
@@ -128,7 +128,7 @@ def _dashed(p: str) -> str:
 
 def _sheet(args: argparse.Namespace) -> int:
     from edgeloc.errors import EdgelocError
-    from edgeloc.formats.sheet import write_sheet
+    from edgeloc.formats.sheet import read_landmark_table, write_sheet
 
     key = _site_key(args, required=args.sign)
     if args.size_cm is None:
@@ -145,44 +145,11 @@ def _sheet(args: argparse.Namespace) -> int:
         return exitcodes.OK
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
-    for lineno, row in _csv_rows(Path(args.batch)):
-        try:
-            values = [float(v) for v in row[:6]]
-            size = float(row[6]) if len(row) > 6 and row[6].strip() else args.size_cm
-        except ValueError as exc:
-            raise EdgelocError(f"{args.batch}:{lineno}: not a number ({exc})") from exc
-        x, y, z, roll, pitch, yaw = values
+    for row in read_landmark_table(args.batch):
+        x, y, z, roll, pitch, yaw = row.pose
+        size = row.size_cm if row.size_cm is not None else args.size_cm
         payload = _encode(args, (x, y, z, *map(math.radians, (roll, pitch, yaw))))
-        path = out_dir / f"landmark-{lineno:03d}-{payload}.{args.format}"
+        path = out_dir / f"landmark-{row.line:03d}-{payload}.{args.format}"
         write_sheet(payload, path, size, args.dpi, key)
         print(f"{path}: {payload}")
     return exitcodes.OK
-
-
-def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
-    from edgeloc.errors import EdgelocError
-
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise EdgelocError(f"{path}: cannot read ({exc.strerror})") from exc
-    rows = []
-    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
-        if not row or row[0].strip().startswith("#"):
-            continue
-        if lineno == 1 and not _is_number(row[0]):
-            continue  # header
-        if len(row) < 6:
-            raise EdgelocError(f"{path}:{lineno}: expected x,y,z,roll,pitch,yaw[,size_cm]")
-        rows.append((lineno, row))
-    if not rows:
-        raise EdgelocError(f"{path}: no landmark rows")
-    return rows
-
-
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True

@@ -22,7 +22,7 @@ HELP = (
     "localize through a CARMEN laser log or a ROS bag on a map; poses, CPU and error "
     "statistics as JSON"
 )
-CARMEN_ONLY = ("odom_noise", "boxes", "kidnap", "max_lines")
+CARMEN_ONLY = ("odom_noise", "odom_bias", "odom_calibration", "boxes", "kidnap", "max_lines")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,6 +50,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SEED",
         help="corrupt the odometry first with the simulator's error model ([sim_odometry]), "
         "for logs whose odometry is already corrected",
+    )
+    p.add_argument(
+        "--odom-bias",
+        type=_bias,
+        metavar="SCALE,TURN,DRIFT",
+        help="systematic odometry errors to inject with the simulator's error model: "
+        "distance scale, turn scale, heading drift in deg/m (e.g. 0.03,0.01,3.0); with "
+        "--odom-noise they replace [sim_odometry]'s, alone they are the only error",
+    )
+    p.add_argument(
+        "--odom-calibration",
+        choices=("on", "off"),
+        help="learn and correct the odometry's systematic errors (default: "
+        "[odom_calibration] enabled); off still learns them, for the JSON",
     )
     p.add_argument(
         "--odom-source",
@@ -141,9 +155,12 @@ class ProgressBar:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     import numpy as np
 
     from edgeloc.core.amcl import AmclSettings
+    from edgeloc.core.odom_calibration import OdomCalibrationSettings
     from edgeloc.evaluation import replay
     from edgeloc.formats.carmen import read_log
     from edgeloc.formats.map_files import load_map
@@ -167,13 +184,16 @@ def run(args: argparse.Namespace) -> int:
         boxes = replay.place_boxes(grid, logged, args.boxes, box_rng)
         log = replay.inject_boxes(log, boxes)
     noise = None
-    if args.odom_noise is not None:
-        noise = _odometry_noise(cfg, args.odom_noise)
+    if args.odom_noise is not None or args.odom_bias is not None:
+        noise = _odometry_noise(cfg, args.odom_noise, args.odom_bias)
     initial = pose_radians(args.initial_pose)
     kidnap = None
     if args.kidnap is not None:
         kidnap = replay.Kidnap(int(args.kidnap[0]), (args.kidnap[1], args.kidnap[2], 0.0))
     params = cfg.get(AmclSettings)
+    calibration = cfg.get(OdomCalibrationSettings)
+    if args.odom_calibration is not None:
+        calibration = replace(calibration, enabled=args.odom_calibration == "on")
     seed = args.seed if args.seed is not None else max(params.random_seed, 0)
     result = replay.replay(
         log,
@@ -186,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
         odometry_noise=noise,
         kidnap=kidnap,
         progress=ProgressBar("replay", not args.quiet),
+        odom_calibration=calibration,
     )
     out: dict[str, object] = {
         "log": str(args.log),
@@ -204,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
         },
         "random_particles": result.amcl.stats.random_particles,
         "boxes": [{"pose": list(b.pose), "size": list(b.size)} for b in boxes],
+        "odom_calibration": _calibration_json(result),
     }
     truth = None
     if args.truth:
@@ -239,8 +261,39 @@ def run(args: argparse.Namespace) -> int:
     return exitcodes.OK
 
 
-def _odometry_noise(cfg: object, seed: int):
-    """The simulator's odometry error model with its own seeded generator."""
+def _bias(text: str) -> tuple[float, float, float]:
+    """``SCALE,TURN,DRIFT`` → three floats."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(
+            f"expected SCALE,TURN,DRIFT (three numbers, e.g. 0.03,0.01,3.0), got {text!r}"
+        )
+    return values[0], values[1], values[2]
+
+
+def _calibration_json(result: Any) -> dict[str, object] | None:
+    """The learnt odometry errors: final, and after every 10 m of driving."""
+    cal = result.calibrator
+    if cal is None or result.calibration is None:
+        return None
+    trajectory = []
+    next_m = 0.0
+    for row in result.calibration:
+        if row[0] >= next_m:
+            trajectory.append([round(float(v), 5) for v in row])
+            next_m += 10.0
+    return {**cal.status(), "distance_m": round(cal.distance_m, 2), "trajectory": trajectory}
+
+
+def _odometry_noise(cfg: object, seed: int | None, bias: tuple[float, float, float] | None):
+    """The simulator's odometry error model with its own seeded generator; ``bias`` replaces
+    its systematic errors (and alone, without a seed, is the only error)."""
+    from dataclasses import replace
+
     import numpy as np
 
     from edgeloc.sim.odometry import SimOdometrySettings, corrupt_odometry
@@ -249,7 +302,13 @@ def _odometry_noise(cfg: object, seed: int):
         params = cfg.get(SimOdometrySettings)  # type: ignore[attr-defined]
     except KeyError:
         params = SimOdometrySettings()
-    rng = np.random.default_rng(seed)
+    if seed is None:
+        params = SimOdometrySettings.exact()
+    if bias is not None:
+        params = replace(
+            params, scale_error=bias[0], rotation_scale_error=bias[1], heading_drift=bias[2]
+        )
+    rng = np.random.default_rng(seed or 0)
 
     def corrupt(poses: np.ndarray, _filter_rng: np.random.Generator) -> np.ndarray:
         return corrupt_odometry(poses, params, rng)

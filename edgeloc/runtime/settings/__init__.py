@@ -11,6 +11,7 @@ from __future__ import annotations
 from edgeloc.core.amcl import AmclSettings
 from edgeloc.core.fusion import FusionSettings
 from edgeloc.core.kalman import KalmanSettings
+from edgeloc.core.odom_calibration import OdomCalibrationSettings
 from edgeloc.core.vision import VisionSettings
 from edgeloc.drivers.atrv_base import BaseSettings
 from edgeloc.drivers.hokuyo_urg import UrgSettings
@@ -45,6 +46,7 @@ SECTIONS: tuple[type, ...] = (
     LoopSettings,
     MapSettings,
     OdometryCheckSettings,
+    OdomCalibrationSettings,
     OutputSettings,
     RecordSettings,
     RobotSettings,

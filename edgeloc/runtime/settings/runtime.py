@@ -92,6 +92,25 @@ class LandmarkSettings:
     size_m: float = key(
         0.21, "printed symbol size, for the plausibility check", unit="m", minimum=0.02, maximum=2.0
     )
+    registry: str = key(
+        "",
+        "CSV of the site's installed codes (x,y,z,roll,pitch,yaw[,size_cm], as landmark sheet "
+        "--batch reads): any other code is rejected; empty = /etc/edgeloc/landmarks.csv if it "
+        "exists (the robot service); off = none",
+    )
+    registry_gate_chi2: float = key(
+        16.27,
+        "a listed code whose robot fix is farther than this Mahalanobis² from the estimate "
+        "(its covariance plus the fix's) is rejected (chi² 3 dof: 16.27 = 99.9 %)",
+        minimum=0.1,
+    )
+    registry_corroborate_s: float = key(
+        10.0,
+        "…unless a different listed code implies the same correction within this long "
+        "(a kidnapped robot, not a moved code)",
+        unit="s",
+        minimum=0.0,
+    )
 
     def check(self) -> None:
         if self.require_signed and not self.site_key_file:
