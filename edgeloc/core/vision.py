@@ -101,8 +101,8 @@ class VisionSettings:
     light_fallback_every: int = key(
         6,
         "run that full-frame retry on every n-th frame without a decode (measured in the loop, "
-        "brightened first: every 6th keeps the fixes of the threshold alone every 2nd, 273 "
-        "against 274 a minute, at 17 % less vision CPU; docs/vision.md, Search choices)",
+        "brightened first: every 6th keeps the fixes of the threshold alone every 2nd, 480 "
+        "against 469 a minute, at 15 % less vision CPU; docs/vision.md, Search choices)",
         minimum=1,
     )
     light_saturated_share: float = key(
