@@ -401,6 +401,12 @@ class Loop:
             "holds": c.holds,
             "pose_resets": c.pose_resets,
             "pose_requests_refused": self.pose_requests.refused,
+            # observers that report their own health under a key (the recorder: "record")
+            **{
+                key: o.status()
+                for o in self.observers
+                if (key := getattr(o, "status_key", None)) is not None
+            },
         }
 
     # ------------------------------------------------------------------ running

@@ -134,3 +134,20 @@ def test_the_newest_request_wins_and_threads_may_submit():
     assert requests.counts() == {"accepted": 20, "refused": 0, "superseded": 19}
     assert requests.submit((0.0, 0.0, 2.5 * math.pi), COV, "wrap") is None
     assert requests.take().pose[2] == pytest.approx(0.5 * math.pi)  # yaw wrapped to ±π
+
+
+class Reporting(Views):
+    status_key = "record"
+
+    def status(self) -> dict[str, int]:
+        return {"messages": 10 * len(self.views)}
+
+
+def test_an_observer_with_a_status_key_shows_its_counters_in_the_status_record():
+    loop, _, _ = rig()
+    reporting = Reporting()
+    loop.observers.append(reporting)
+    loop.run(lambda: False, max_ticks=3)
+    # the record of a tick is built before its observers see it: two ticks seen by then
+    assert loop.record["counters"]["record"] == {"messages": 20}
+    assert "record" not in rig()[0].counters_view()  # no such observer, no key

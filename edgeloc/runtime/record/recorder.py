@@ -252,6 +252,9 @@ class Recorder:
                 except queue.Empty:
                     pass
 
+    #: the loop's status record shows :meth:`status` under ``counters.record``
+    status_key = "record"
+
     def status(self) -> dict[str, Any]:
         """The recorder's counters (also on the bag's ``/diagnostics``)."""
         return self.counters.as_dict()
