@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/bench_vision.py [--profile CASE] [--frames N]
 
-Renders the bench frames once (cached in /tmp/edgeloc_bench_frames.npz), pins to one
+Renders the bench frames once (cached in .cache/bench_frames.npz, git-ignored), pins to one
 core, prints ms per frame of each case; ``--profile one_code`` prints the cProfile top.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-CACHE = Path("/tmp/edgeloc_bench_frames.npz")
+CACHE = Path(__file__).resolve().parent.parent / ".cache" / "bench_frames.npz"
 
 
 def frames(n: int):
@@ -31,6 +31,7 @@ def frames(n: int):
             o = list(zip(z["nr"][:n], z["nd"][:n], strict=True))
             return w, o
     w, o = _frames(config.defaults(), n)
+    CACHE.parent.mkdir(exist_ok=True)
     np.savez(
         CACHE,
         wr=np.stack([f[0] for f in w]),
