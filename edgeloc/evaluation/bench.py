@@ -641,7 +641,13 @@ def table(r: dict[str, Any]) -> str:
 
 def _load_note(r: dict[str, Any], budget: str) -> str:
     """`` [load 0.4, steal 0.1 %]``: the host's load while the budget's figure was taken."""
-    load = r.get("host_load", {}).get(BUDGET_MEASUREMENT.get(budget, ""))
+    return _measurement_note(r, BUDGET_MEASUREMENT.get(budget, ""))
+
+
+def _measurement_note(r: dict[str, Any], measurement: str) -> str:
+    """`` [load 0.4, steal 0.1 %]``: the host's load during one measurement (a
+    ``host_load`` key), or nothing where it was not recorded."""
+    load = r.get("host_load", {}).get(measurement)
     if not load:
         return ""
     return f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]"
@@ -650,8 +656,7 @@ def _load_note(r: dict[str, Any], budget: str) -> str:
 def scaling_table(r: dict[str, Any]) -> str:
     """The AMCL update over particle counts and beams per laser, ns per particle-beam,
     Nav2's filter beside it where measured."""
-    load = r.get("host_load", {}).get("amcl_scaling")
-    note = f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]" if load else ""
+    note = _measurement_note(r, "amcl_scaling")
     out = [
         f"AMCL scaling (2 lasers; Nav2: its beam model, 1 laser){note}",
         f"{'particles':>9} {'beams/laser':>11} {'ms/update':>10} {'ns/particle-beam':>17}"
@@ -672,8 +677,7 @@ def scaling_table(r: dict[str, Any]) -> str:
 
 def search_choice_table(r: dict[str, Any]) -> str:
     """Fixes per minute against vision CPU for each no-code search choice."""
-    load = r.get("host_load", {}).get("search_choices")
-    note = f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]" if load else ""
+    note = _measurement_note(r, "search_choices")
     out = [
         f"no-code search choices, one loop run of {r['search_choices_sim_seconds']:.0f} s{note}",
         f"{'choice':<44} {'fixes/min':>9} {'passages':>8} {'codes':>5} {'ms/frame':>8}"

@@ -715,25 +715,11 @@ def _take(
         for tf in m.message.transforms:
             child = frame_name(tf.child_frame_id)
             data.static[child] = (frame_name(tf.header.frame_id), matrix_of(tf.transform))
-    elif m.topic == sel.rgb:
-        data.rgb.append(
-            ImageRecord(
-                m.log_ns,
-                stamp_ns(m.message.header),
-                m.topic,
-                frame_name(m.message.header.frame_id),
-                m.message,
-            )
-        )
-    elif m.topic == sel.depth:
-        data.depth.append(
-            ImageRecord(
-                m.log_ns,
-                stamp_ns(m.message.header),
-                m.topic,
-                frame_name(m.message.header.frame_id),
-                m.message,
-            )
+    elif m.topic in (sel.rgb, sel.depth):
+        images = data.rgb if m.topic == sel.rgb else data.depth
+        header = m.message.header
+        images.append(
+            ImageRecord(m.log_ns, stamp_ns(header), m.topic, frame_name(header.frame_id), m.message)
         )
     elif m.topic == CONFIG_TOPIC and m.msgtype == STRING:
         body = json.loads(m.message.data)

@@ -211,18 +211,7 @@ def run(args: argparse.Namespace) -> int:
     out: dict[str, object] = {
         "log": str(args.log),
         "map": str(map_path),
-        "scans": len(result.poses),
-        "poses": [
-            [float(t), float(p[0]), float(p[1]), float(p[2])]
-            for t, p in zip(result.times, result.poses, strict=True)
-        ],
-        "updates": result.updates,
-        "cpu_s_per_update": result.cpu_s_per_update,
-        "particles": {
-            "final": int(result.particles[-1]),
-            "median": int(np.median(result.particles)),
-            "max": int(result.particles.max()),
-        },
+        **_trajectory_json(result),
         "random_particles": result.amcl.stats.random_particles,
         "boxes": [{"pose": list(b.pose), "size": list(b.size)} for b in boxes],
         "odom_calibration": _calibration_json(result),
@@ -275,6 +264,28 @@ def _bias(text: str) -> tuple[float, float, float]:
     return values[0], values[1], values[2]
 
 
+def _trajectory_json(result: Any) -> dict[str, object]:
+    """The part of the JSON a CARMEN and a bag replay share: scans, the pose at each, the
+    filter's updates and CPU, the particle count."""
+    import numpy as np
+
+    n = result.particles
+    return {
+        "scans": len(result.poses),
+        "poses": [
+            [float(t), float(p[0]), float(p[1]), float(p[2])]
+            for t, p in zip(result.times, result.poses, strict=True)
+        ],
+        "updates": result.updates,
+        "cpu_s_per_update": result.cpu_s_per_update,
+        "particles": {
+            "final": int(n[-1]) if len(n) else 0,
+            "median": int(np.median(n)) if len(n) else 0,
+            "max": int(n.max()) if len(n) else 0,
+        },
+    }
+
+
 def _calibration_json(result: Any) -> dict[str, object] | None:
     """The learnt odometry errors: final, and after every 10 m of driving."""
     cal = result.calibrator
@@ -318,7 +329,6 @@ def _odometry_noise(cfg: object, seed: int | None, bias: tuple[float, float, flo
 
 def _run_bag(args: argparse.Namespace, cfg: Any, grid: Any, map_path: str) -> int:
     """``edgeloc replay BAG``: the robot's loop over the bag."""
-    import numpy as np
 
     from edgeloc.errors import ConfigError
     from edgeloc.evaluation import bag_devices, replay
@@ -380,18 +390,7 @@ def _run_bag(args: argparse.Namespace, cfg: Any, grid: Any, map_path: str) -> in
             },
             "problems": result.problems,
         },
-        "scans": len(result.poses),
-        "poses": [
-            [float(t), float(p[0]), float(p[1]), float(p[2])]
-            for t, p in zip(result.times, result.poses, strict=True)
-        ],
-        "updates": result.updates,
-        "cpu_s_per_update": result.cpu_s_per_update,
-        "particles": {
-            "final": int(result.particles[-1]) if len(result.particles) else 0,
-            "median": int(np.median(result.particles)) if len(result.particles) else 0,
-            "max": int(result.particles.max()) if len(result.particles) else 0,
-        },
+        **_trajectory_json(result),
         "random_particles": result.random_particles,
         "fixes": result.fixes,
         "loop": {
