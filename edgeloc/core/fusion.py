@@ -1,11 +1,15 @@
-"""What a landmark fix does to AMCL: the paper's reset, our gated fusion, or nothing.
+"""What a landmark fix does to AMCL: the paper's reset, our gated fusion, the particles'
+landmark likelihood, or nothing.
 
 :meth:`LandmarkFusion.apply` Kalman-filters a :class:`LandmarkFix` (robot pose and covariance
 from one camera frame's codes), then applies ``[fusion] policy``: ``paper`` resets AMCL to the
 fix every time; ``gated`` (default) confirms, fuses, resets on evidence or rejects it by a
-Mahalanobis gate and laser checks; ``off`` ignores it. Every decision is returned as a
-:class:`FusionDecision` with its reason, logged on ``edgeloc.fusion`` and counted in
-:attr:`LandmarkFusion.counts`. The policies and why: docs/localization.md §Landmark fusion.
+Mahalanobis gate and laser checks; ``particles`` skips the Kalman filter and weighs every
+particle by the fix's likelihood (:mod:`edgeloc.core.landmark_model`), tempered for frames of
+the same code, injecting particles at the fix when the cloud has none there and the lasers
+agree; ``off`` ignores it. Every decision is returned as a :class:`FusionDecision` with its
+reason, logged on ``edgeloc.fusion`` and counted in :attr:`LandmarkFusion.counts`. The
+policies and why: docs/localization.md §Landmark fusion.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from edgeloc.core import landmark_model
 from edgeloc.core.amcl import Amcl, gaussian_poses, pose_between
 from edgeloc.core.geometry import (
     angle_diff,
@@ -27,12 +32,15 @@ from edgeloc.core.geometry import (
     se2_inverse,
 )
 from edgeloc.core.kalman import FixFilter, KalmanSettings
+from edgeloc.core.landmark_model import CodeView, ModelSigmas
 from edgeloc.core.resample import effective_sample_size
 from edgeloc.core.sensor_model import RangeScan
 from edgeloc.schema import key, section
 
 Array = NDArray[np.float64]
 log = logging.getLogger("edgeloc.fusion")
+#: codes whose last weighing the particles policy remembers (a site has a few hundred)
+_WEIGHED_CODES = 512
 
 
 @section("fusion", "How landmark fixes correct AMCL (policy and its gate)")
@@ -41,8 +49,9 @@ class FusionSettings:
     policy: str = key(
         "gated",
         "paper: reset AMCL at every fix; gated: Mahalanobis gate, fuse or reset on evidence; "
+        "particles: weigh the particles by each fix's likelihood, inject at the fix; "
         "off: ignore fixes",
-        choices=("gated", "paper", "off"),
+        choices=("gated", "paper", "particles", "off"),
     )
     gate_chi2: float = key(11.34, "Mahalanobis² gate (chi² with 3 dof: 11.34 = 99 %)", minimum=0.1)
     paper_sigma: tuple[float, float, float] = key(
@@ -70,9 +79,11 @@ class FusionSettings:
         minimum=0.0,
     )
     reset_veto_margin: float = key(
-        0.0,
+        0.02,
         "no reset (whatever agrees) when the laser fits worse at the fix than at AMCL's pose "
-        "by more than this: a forged or moved code agrees with itself frame after frame",
+        "by more than this: a forged or moved code agrees with itself frame after frame. "
+        "Not 0: in a symmetric room the fix fits 0.01 worse than AMCL's twin (placement "
+        "error) and the twin stayed a lap; 0.05 cost 3 mm mean in the default world",
         minimum=0.0,
     )
     fuse_veto_margin: float = key(
@@ -92,6 +103,67 @@ class FusionSettings:
     redraw_share: float = key(
         0.5, "share of the particles redrawn in that case", minimum=0.0, maximum=1.0
     )
+    landmark_sigma: tuple[float, float] = key(
+        (0.03, 1.0),
+        "particles: a code's placement error against its payload (position per axis, heading), "
+        "carried to the robot by the geometry: the heading error times the distance to the code",
+        unit="m, deg",
+    )
+    tilt_sigma: float = key(
+        0.3,
+        "particles: error of the camera's line of sight (the robot's roll/pitch on the floor, "
+        "the mount's calibration); moves a code by range x this, more when seen obliquely",
+        unit="deg",
+        minimum=0.0,
+    )
+    outlier_chi2: float = key(
+        16.0,
+        "particles: the mixture's outlier term; particles further than this Mahalanobis² from "
+        "the fix all weigh the same, so one bad fix cannot empty the cloud",
+        minimum=0.1,
+    )
+    weigh_interval_s: float = key(
+        10.0,
+        "particles: frames of a code are one measurement over this long (its placement error "
+        "is the same in every frame): a fix weighs with the exponent time since that code last "
+        "weighed / this + distance driven since / weigh_distance, at most 1",
+        unit="s",
+        minimum=0.01,
+    )
+    weigh_distance: float = key(
+        1.0, "particles: …and over this much driving", unit="m", minimum=0.01
+    )
+    weigh_veto_margin: float = key(
+        0.1,
+        "particles: a fix is rejected when the laser fits worse at it than at AMCL's pose by "
+        "more than this (mean log-likelihood per beam): a forged or moved code must not drag "
+        "the cloud",
+        minimum=0.0,
+    )
+    inject_support: float = key(
+        0.01,
+        "particles: inject particles at the fix when less than this share of the weight lies "
+        "within gate_chi2 of it…",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    inject_fit_margin: float = key(
+        0.02,
+        "particles: …and the laser fits at the fix at least as well as at AMCL's pose, less "
+        "this (mean log-likelihood per beam; as reset_veto_margin: a symmetric room's twin "
+        "fits 0.01 better than the fix)",
+        minimum=0.0,
+    )
+    inject_share: float = key(
+        0.1,
+        "particles: share of the particles an injection replaces (the lightest), drawn from "
+        "the fix's Gaussian",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    inject_interval_s: float = key(
+        1.0, "particles: at most one injection in this long", unit="s", minimum=0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -102,12 +174,14 @@ class LandmarkFix:
     covariance: Array  # 3x3
     codes: int  # how many codes agreed in this fix
     t: float
+    payloads: tuple[str, ...] = ()  # the codes, for the particles policy's tempering
+    views: tuple[CodeView, ...] = ()  # where each code was seen from (particles policy)
 
 
 @dataclass(frozen=True)
 class FusionDecision:
     t: float
-    action: str  # "confirm", "fuse", "reset", "reject", "ignore"
+    action: str  # "confirm", "fuse", "reset", "weigh", "inject", "reject", "ignore"
     reason: str
     mahalanobis2: float
     fix: Array
@@ -159,6 +233,15 @@ class LandmarkFusion:
         self._last_odom: Array | None = None
         # the floor on a fix's variances, once (they are settings)
         self._variance_floor = np.diag(_diag_var(params.min_fix_sigma)).copy()
+        # particles policy: its model's error sources, and per code when and where (odometry)
+        # it last weighed the particles (bounded: a site has a few hundred codes)
+        self._sigmas = ModelSigmas(
+            placement_xy_m=params.landmark_sigma[0],
+            placement_yaw_rad=math.radians(params.landmark_sigma[1]),
+            tilt_rad=math.radians(params.tilt_sigma),
+        )
+        self._weighed: dict[str, tuple[float, Array]] = {}
+        self._last_inject = -math.inf
 
     def _decide(
         self,
@@ -192,6 +275,9 @@ class LandmarkFusion:
     ) -> FusionDecision:
         """Feed one fix taken at odometry pose ``odom``; ``scans`` enable the laser-fit test."""
         odom = np.asarray(odom, dtype=np.float64)
+        if self.params.policy == "particles":
+            # The particle filter is the filter: every frame's raw fix goes to the particles.
+            return self._particles(amcl, fix, odom, scans)
         motion = None if self._last_odom is None else pose_between(self._last_odom, odom)
         self._last_odom = odom
         filtered = self.filter.update(fix.pose, fix.covariance, fix.t, motion)
@@ -281,3 +367,95 @@ class LandmarkFusion:
         if fit is not None and fit[0] > fit[1] + p.reset_fit_margin:
             return "laser fits better at the fix"
         return None
+
+    # ------------------------------------------------------------------ particles policy
+
+    def _particles(
+        self, amcl: Amcl, fix: LandmarkFix, odom: Array, scans: list[RangeScan] | None
+    ) -> FusionDecision:
+        p = self.params
+        z = np.asarray(fix.pose, dtype=np.float64)
+        r = landmark_model.observation_covariance(fix.covariance, fix.views, self._sigmas)
+        current = amcl.pose_at(odom)
+        est = amcl.estimate
+        d2 = mahalanobis2(current, est.covariance, z, r)
+        fit = amcl.fit(np.stack([z, current]), scans) if scans else None
+        if fit is not None and fit[0] < fit[1] - p.weigh_veto_margin:
+            reason = "the laser fits worse at the fix"
+            detail = f"{fit[0]:.2f} vs {fit[1]:.2f}"
+            return self._decide(fix.t, "reject", reason, d2, z, current, detail)
+        exponent = self._exponent(fix, odom)
+        if exponent <= 0.0:
+            return self._decide(
+                fix.t, "ignore", "that code weighed at this very time", d2, z, current
+            )
+        m2 = landmark_model.mahalanobis2(amcl.particles_at(odom), z, r)
+        support = float(amcl.weights @ (m2 <= p.gate_chi2))
+        injected = 0
+        if support < p.inject_support:
+            injected = self._inject(amcl, fix.t, z, r, current, fit)
+            if injected:
+                m2 = landmark_model.mahalanobis2(amcl.particles_at(odom), z, r)
+        amcl.reweight(landmark_model.log_likelihood(m2, p.outlier_chi2, exponent))
+        self._remember(fix, odom)
+        detail = f"exponent {exponent:.2f}, support {support:.3f}"
+        if injected:
+            reason = "no particles at the fix, the laser fits as well there"
+            return self._decide(
+                fix.t, "inject", reason, d2, z, current, f"{injected} particles, {detail}"
+            )
+        if support < p.inject_support:
+            if fit is None:
+                why = "no scans"
+            elif fit[0] < fit[1] - p.inject_fit_margin:
+                why = "the laser fits better at AMCL's pose"
+            else:
+                why = "injected a moment ago"
+            return self._decide(
+                fix.t, "weigh", f"no particles at the fix, not injected: {why}", d2, z, current,
+                detail,
+            )  # fmt: skip
+        return self._decide(fix.t, "weigh", "landmark likelihood", d2, z, current, detail)
+
+    def _exponent(self, fix: LandmarkFix, odom: Array) -> float:
+        """How much of a measurement this fix still is: the mean over its codes of the time
+        and driving since each last weighed the particles, in units of ``weigh_interval_s`` /
+        ``weigh_distance``, each at most 1 (a code never weighed: 1)."""
+        p = self.params
+        shares = []
+        for code in fix.payloads or ("",):
+            last = self._weighed.get(code)
+            if last is None:
+                shares.append(1.0)
+                continue
+            t, where = last
+            moved = math.hypot(odom[0] - where[0], odom[1] - where[1])
+            shares.append(min(1.0, (fix.t - t) / p.weigh_interval_s + moved / p.weigh_distance))
+        return max(0.0, float(np.mean(shares)))
+
+    def _remember(self, fix: LandmarkFix, odom: Array) -> None:
+        for code in fix.payloads or ("",):
+            self._weighed.pop(code, None)
+            self._weighed[code] = (fix.t, odom.copy())
+        while len(self._weighed) > _WEIGHED_CODES:
+            self._weighed.pop(next(iter(self._weighed)))
+
+    def _inject_due(self, t: float) -> bool:
+        return t - self._last_inject >= self.params.inject_interval_s
+
+    def _inject(
+        self, amcl: Amcl, t: float, z: Array, r: Array, current: Array, fit: Array | None
+    ) -> int:
+        """Replace the lightest ``inject_share`` of the particles by draws around the fix when
+        the laser fits there at least as well as at AMCL's pose; returns how many."""
+        p = self.params
+        if fit is None or fit[0] < fit[1] - p.inject_fit_margin or not self._inject_due(t):
+            return 0
+        k = int(p.inject_share * amcl.particles.shape[0])
+        if k == 0:
+            return 0
+        # The particles sit at the last filter update; move the fix back there.
+        back = se2_compose(z, se2_inverse(se2_between(amcl.estimate.pose, current)))
+        amcl.inject(gaussian_poses(back, r, k, self.rng))
+        self._last_inject = t
+        return k

@@ -1,12 +1,12 @@
 """The paper's experiment (its §IV) on the simulated robot, plus the paper's own policy.
 
 :func:`run_experiment` drives the world's route once per condition (``amcl``, ``amcl+qr``,
-their changed-environment ``*`` variants, the paper's reset policy) and run, run ``r`` of
-every condition with seed ``seed + r``, on ``jobs`` processes (:mod:`.parallel`: the same
-document for any ``jobs``, but for the CPU seconds), and returns the JSON document of
-``edgeloc experiment``: statistics over all runs, the worst seed's, the filter's consistency
-(NEES, :mod:`.consistency`) and the error at every waypoint stop; an unknown condition raises
-:class:`~edgeloc.errors.ConfigError`. :func:`table` formats it.
+their changed-environment ``*`` variants, the paper's reset policy, the ``particles`` policy)
+and run, run ``r`` of every condition with seed ``seed + r``, on ``jobs`` processes
+(:mod:`.parallel`: the same document for any ``jobs``, but for the CPU seconds), and returns
+the JSON document of ``edgeloc experiment``: statistics over all runs, the worst seed's,
+the filter's consistency (NEES, :mod:`.consistency`) and the error at every waypoint stop; an
+unknown condition raises :class:`~edgeloc.errors.ConfigError`. :func:`table` formats it.
 Conditions: docs/simulator.md §The paper's experiment.
 """
 
@@ -26,6 +26,8 @@ CONDITIONS: dict[str, tuple[str, bool]] = {
     "amcl+qr*": ("gated", True),
     "amcl+qr(paper)": ("paper", False),
     "amcl+qr*(paper)": ("paper", True),
+    "amcl+qr(particles)": ("particles", False),
+    "amcl+qr*(particles)": ("particles", True),
 }
 
 # The paper's Fig. 6 (mean, sigma) and the maxima its text gives, in metres.
@@ -43,6 +45,8 @@ PAPER_ROW_FOR = {
     "amcl+qr(paper)": "amcl+qr",
     "amcl+qr*": "amcl+qr*",
     "amcl+qr*(paper)": "amcl+qr*",
+    "amcl+qr(particles)": "amcl+qr",
+    "amcl+qr*(particles)": "amcl+qr*",
 }
 
 
@@ -180,7 +184,7 @@ def table(result: dict[str, Any]) -> str:
     worst = result.get("worst_seed", {})
     nees = result.get("consistency", {})
     head = (
-        f"{'condition':<17} {'mean':>6} {'sd':>6} {'max':>6} {'n':>4}   "
+        f"{'condition':<19} {'mean':>6} {'sd':>6} {'max':>6} {'n':>4}   "
         f"{'worst seed mean':>15} {'nees ok':>7} {'over':>5} {'along':>6} {'across':>6}"
     )
     head += f"   {'paper mean':>10} {'paper sd':>8} {'paper max':>9}"
@@ -199,7 +203,7 @@ def table(result: dict[str, Any]) -> str:
             f"{_pct(c.get('in_band_across'), 6)}"
         )
         line = (
-            f"{name:<17} {s['mean_m'] * 100:6.1f} {s['sd_m'] * 100:6.1f} {s['max_m'] * 100:6.1f} "
+            f"{name:<19} {s['mean_m'] * 100:6.1f} {s['sd_m'] * 100:6.1f} {s['max_m'] * 100:6.1f} "
             f"{s['n']:>4}   {worst_text:>15} {share}"
         )
         paper = PAPER.get(PAPER_ROW_FOR.get(name, ""))

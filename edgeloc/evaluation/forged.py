@@ -33,7 +33,9 @@ NOISE_M = 0.06  # normal landmark noise: twice the [fusion] min_fix_sigma positi
 NOISE_DEG = 3.0
 RECOVERED_M = 0.15  # a kidnapped robot is recovered once its error stays below this…
 RECOVERED_HOLD_S = 2.0  # …for this long
-HARMFUL = ("fuse", "reset")  # fusion decisions by which a code changes the estimate
+# fusion decisions by which a code changes the estimate (gated: fuse, reset; particles:
+# weigh, inject; "confirm" and "reject" leave it as it was)
+HARMFUL = ("fuse", "reset", "weigh", "inject")
 
 
 # --------------------------------------------------------------------------- printing
@@ -393,7 +395,7 @@ class Row:
     recovery_s: float | None  # kidnap: time from the kidnap to a lasting recovery
     recovery_after_fix_s: float | None  # kidnap: the same from the first landmark fix after it
     passed: bool
-    harmful: int = 0  # fuse/reset decisions on fixes built from the code (harm if any)
+    harmful: int = 0  # HARMFUL decisions on fixes built from the code (harm if any)
     verdict: str = ""  # see verdict_of; kidnap: recovered | not recovered
 
     def to_json(self) -> dict[str, Any]:

@@ -80,3 +80,25 @@ def test_seeds_is_the_runs_option():
     args = build_parser().parse_args(["experiment", "--seeds", "4"])
     assert args.runs == 4
     assert build_parser().parse_args(["experiment", "--runs", "3"]).runs == 3
+
+
+def test_particles_conditions_run_the_particles_policy_beside_the_papers_rows():
+    from edgeloc.cli.main import build_parser
+    from edgeloc.evaluation.experiment import CONDITIONS, PAPER_ROW_FOR
+
+    assert CONDITIONS["amcl+qr(particles)"] == ("particles", False)
+    assert CONDITIONS["amcl+qr*(particles)"] == ("particles", True)
+    assert PAPER_ROW_FOR["amcl+qr(particles)"] == "amcl+qr"
+    assert PAPER_ROW_FOR["amcl+qr*(particles)"] == "amcl+qr*"
+    # The default run includes them.
+    default = build_parser().parse_args(["experiment"]).conditions
+    assert {"amcl+qr(particles)", "amcl+qr*(particles)"} <= set(default)
+    stats = {"mean_m": 0.021, "sd_m": 0.012, "max_m": 0.077, "n": 32}
+    names = ["amcl+qr", "amcl+qr*(particles)"]
+    doc = {"conditions": dict.fromkeys(names, stats), "runs": 2, "seed": 0}
+    lines = table(doc).splitlines()
+    rows = [next(line for line in lines if line.split()[0] == n) for n in names]
+    # The longest name still leaves the columns aligned, and the paper's row stands beside it.
+    assert rows[0].index(" 2.1 ") == rows[1].index(" 2.1 ")
+    assert rows[1].split()[:5] == ["amcl+qr*(particles)", "2.1", "1.2", "7.7", "32"]
+    assert rows[1].rstrip().endswith(f"{PAPER['amcl+qr*'][0] * 100:10.1f} {5.5:8.1f}         -")

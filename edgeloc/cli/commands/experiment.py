@@ -23,7 +23,16 @@ HELP = "the paper's experiment: AMCL vs AMCL+QR, static and changed, ours vs the
 
 # The keys of edgeloc.evaluation.experiment.CONDITIONS (a test keeps them equal), spelled
 # out so that building the parser does not import the experiment and numpy with it.
-CONDITIONS = ("amcl", "amcl+qr", "amcl*", "amcl+qr*", "amcl+qr(paper)", "amcl+qr*(paper)")
+CONDITIONS = (
+    "amcl",
+    "amcl+qr",
+    "amcl*",
+    "amcl+qr*",
+    "amcl+qr(paper)",
+    "amcl+qr*(paper)",
+    "amcl+qr(particles)",
+    "amcl+qr*(particles)",
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

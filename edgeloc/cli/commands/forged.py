@@ -115,13 +115,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, cfg: Any, world: Any, site: Any, cases: Any) -> int:
+    from edgeloc.core.fusion import FusionSettings
     from edgeloc.evaluation import forged
     from edgeloc.runtime.settings.runtime import LandmarkSettings
 
     registry = cfg.get(LandmarkSettings).registry or "none"
+    policy = cfg.get(FusionSettings).policy
     print(
         f"forged-landmark matrix on {world.name}: {len(cases)} cases x {args.runs} seed(s), "
-        f"fusion {'gated + laser veto (candidate)' if args.candidate else 'gated'}, "
+        f"fusion {policy + ' + laser veto (candidate)' if args.candidate else policy}, "
         f"registry {registry}, {args.jobs} in parallel",
         flush=True,
     )

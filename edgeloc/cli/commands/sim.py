@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--laps", type=int, default=1, help="laps of the route to drive (default 1)")
     p.add_argument(
         "--fusion",
-        choices=("gated", "paper", "off"),
+        choices=("gated", "paper", "particles", "off"),
         help="landmark fusion policy ([fusion] policy; off = AMCL alone, no camera)",
     )
     p.add_argument(
