@@ -3,22 +3,25 @@
 :class:`Amcl` is the filter. :meth:`Amcl.update` takes the odometry pose and the latest scans
 of every laser and, once the robot has moved ``update_min_d`` or turned ``update_min_a`` (or
 an update is forced), predicts, weighs, resamples when the effective sample size has fallen
-(KLD count, augmented-MCL recovery) and estimates the pose and covariance from the heaviest
-particle cluster; :meth:`Amcl.pose_at` carries the estimate forward with odometry. Along a
-direction the scans do not constrain (a plain corridor, :mod:`~edgeloc.core.aperture`) the
-scans do not weigh the particles, so the cloud keeps the spread odometry gives it there.
+(KLD count; augmented-MCL recovery particles only while the kidnap test of
+:mod:`~edgeloc.core.kidnap` says the scans see through mapped walls, so a rearranged room
+starts none) and estimates the pose and covariance from the heaviest particle cluster;
+:meth:`Amcl.pose_at` carries the estimate forward with odometry. Along a direction the
+scans do not constrain (a plain corridor, :mod:`~edgeloc.core.aperture`) the scans do not
+weigh the particles, so the cloud keeps the spread odometry gives it there.
 Randomness comes only from the injected Generator. Design notes: docs/localization.md §AMCL.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from edgeloc.core import aperture, kld, resample
+from edgeloc.core import aperture, kidnap, kld, resample
 from edgeloc.core.geometry import TWO_PI, angle_diff, se2_between, se2_compose, wrap_angle
 from edgeloc.core.map import OccupancyMap
 from edgeloc.core.motion_model import sample_motion
@@ -29,6 +32,11 @@ Array = NDArray[np.float64]
 
 CONVERGED_M = 0.5  # Nav2 pf dist_threshold: the cloud counts as converged within this
 CONVERGED_SHARE = 0.95  # … when this share of the weight lies so close
+#: while the kidnap test says lost, at least this share of each resampling is recovery
+#: particles: a wrong place can fit well enough to stop augmented MCL's injection
+LOST_RANDOM_SHARE = 0.1
+#: … and it stays lost until the see-through share falls below this share of the threshold
+LOST_EXIT_SHARE = 0.5
 
 
 @section("amcl", "Adaptive Monte Carlo localization (names and meanings follow Nav2 nav2_amcl)")
@@ -76,11 +84,11 @@ class AmclSettings:
         minimum=0.0,
     )
     recovery_alpha_slow: float = key(
-        0.0,
-        "augmented MCL: rate of the long-term fit average, e.g. 0.001; 0 (default, as Nav2 "
-        "and ROS amcl) disables it: in a rearranged room its random particles won a wrong "
-        "cluster (simulator, changed world: 6 m mean error with 0.001, 13 cm without); the "
-        "landmarks recover a kidnapping instead",
+        0.001,
+        "augmented MCL: rate of the long-term fit average; 0 disables recovery (as Nav2 "
+        "and ROS amcl by default). Random particles go in only while the scans also pass "
+        "through mapped walls at the estimate (recovery_see_through), which a rearranged "
+        "room cannot cause",
         minimum=0.0,
         maximum=1.0,
     )
@@ -93,6 +101,42 @@ class AmclSettings:
         "long-term fit (1 = Thrun's rule; lower ignores the dips unmapped obstacles cause)",
         minimum=0.01,
         maximum=1.0,
+    )
+    global_oversample: int = key(
+        10,
+        "global localization (no start pose): the first cloud is the max_particles poses "
+        "that fit the first scans best out of this many times as many free poses (1: "
+        "uniform, as Nav2). Freiburg, ACES, CSAIL logs, seeds 1-6: 15 of 18 converge "
+        "within 10 m (1: 13; 50: 14; uniform without the kidnap test: 3)",
+        minimum=1,
+        maximum=500,
+    )
+    recovery_see_through: float = key(
+        0.3,
+        "kidnap test: inject recovery particles only while at least this share of the beams "
+        "(averaged over recovery_see_through_updates tests) ends beyond a mapped obstacle "
+        "at the estimate. Unmapped carts and people only shorten beams; a wrong pose "
+        "lengthens them (simulator, both worlds, static or changed: at most 0.25 at the "
+        "truth, 0.29 5 cm off, a median 0.44 at a random pose). 0: plain augmented MCL",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    recovery_see_through_updates: int = key(
+        5, "kidnap test: filter updates the see-through share is averaged over", minimum=1
+    )
+    recovery_spot_check_every: int = key(
+        10,
+        "kidnap test: also run it every this many filter updates while the fit looks "
+        "normal (a cloud that converged at a wrong place learns its poor fit as normal; "
+        "about 0.4 ms a test); 0: only after a fit drop",
+        minimum=0,
+    )
+    recovery_see_through_margin: float = key(
+        0.3,
+        "kidnap test: a beam sees through a wall when it crosses an obstacle cell more than "
+        "this before its end point (slack for the estimate's own error on grazing beams)",
+        unit="m",
+        minimum=0.0,
     )
     recovery_oversample: int = key(
         10,
@@ -380,6 +424,7 @@ class AmclStats:
     beams_skipped: int = 0  # summed over updates
     unconstrained: int = 0  # updates with a direction the scans did not constrain
     beam_skip_fallbacks: int = 0  # updates where skipping would have dropped too many
+    recoveries: int = 0  # times the kidnap test started injecting recovery particles
 
 
 class Amcl:
@@ -405,6 +450,12 @@ class Amcl:
         self._fit_ema = [0.0, 0.0]
         self._fit_updates = 0
         self.last_fit = math.nan
+        # the kidnap test: see-through shares of the recent updates whose fit had dropped
+        self._see_through: deque[float] = deque(maxlen=params.recovery_see_through_updates)
+        self.last_see_through = math.nan
+        self.lost = False  # the kidnap test says the estimate is wrong: recovery is on
+        self._informed_start = False  # global start: draw the first cloud from the scans
+        self._suspect = False  # the last kidnap test saw through walls
         self._min_a = math.radians(params.update_min_a)
         self._odom_at_update: Array | None = None
         self._force = True
@@ -438,10 +489,22 @@ class Amcl:
         count = n or self.params.max_particles
         self._set(gaussian_poses(pose, covariance, count, self.rng))
         self.stats.resets += 1
+        self._informed_start = False
+        self.lost = False
+        self._see_through.clear()
 
     def global_localization(self) -> None:
-        """Spread ``max_particles`` uniformly over free space (pose unknown)."""
+        """Spread ``max_particles`` uniformly over free space (pose unknown).
+
+        With recovery on, the first update with scans draws them instead as the best fits
+        of ``global_oversample`` times as many free poses, and the filter starts lost:
+        recovery particles go in until the scans stop seeing through walls at the estimate.
+        """
         self._set(sample_free_poses(self.grid, self.params.max_particles, self.rng))
+        recovering = self.params.recovery_alpha_slow > 0 and self.params.recovery_see_through > 0
+        self._informed_start = recovering
+        self.lost = recovering
+        self._see_through.clear()
 
     def request_update(self) -> None:
         """Run the next :meth:`update` even if the robot has not moved."""
@@ -468,15 +531,25 @@ class Amcl:
             self._previous = pose_compose(self._previous, delta)
         self._odom_at_update = odom
         self._force = False
+        if self._informed_start:
+            self._informed_start = False
+            self._prepared = [(s, beam_endpoints(s, self.params.laser_max_beams)) for s in scans]
+            if any(len(ends) for _, ends in self._prepared):
+                n = self.params.max_particles
+                self._set(self._recovery_poses(n, self.params.global_oversample))
+                self._force = False
         self._weigh(scans)
         self.stats.updates += 1
         self._since_resample += 1
         self._estimate = None
-        if self._since_resample >= self.params.resample_interval and self._ess_low():
+        due = self._since_resample >= self.params.resample_interval
+        if due and (self._ess_low() or self.random_fraction > 0):
             estimate = self.estimate  # from the weighted set, before resampling
             prior = self._prior_along
-            self._resample()
-            if prior is not None:  # resampling moves the mean by spread / sqrt(N): undo it
+            injected = self._resample()
+            # resampling moves the mean by spread / sqrt(N): undo it (not with recovery
+            # particles in the set, which are no draw of the cloud)
+            if prior is not None and not injected:
                 self.particles = aperture.match_along(self.particles, None, *prior)
             self._estimate = estimate
         return True
@@ -527,12 +600,53 @@ class Amcl:
             with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
                 self.weights = resample.normalise_log_weights(np.log(self.weights) + loglik)
         self._uniform = False
+        self._judge_lost(prepared)
         if self._prior_along is not None:
             # The scans say nothing along this direction, yet the weights move the cloud
             # there: with the motion model's heading noise, the particles that travelled
             # less drift less across and win, so the cloud lags (1.4 m in 10 m of dead end
             # with exact odometry). Along it the belief stays the predicted one.
             self.particles = aperture.match_along(self.particles, self.weights, *self._prior_along)
+
+    def _judge_lost(self, prepared: list[tuple[RangeScan, NDArray[np.float32]]]) -> None:
+        """The kidnap test (:mod:`~edgeloc.core.kidnap`) for :attr:`lost`: run at every
+        update while the fit has dropped below ``recovery_fit_ratio`` of its long-term
+        average or while lost (recovery particles at a wrong place can fit fairly well and
+        still see through walls), and every ``recovery_spot_check_every`` updates
+        otherwise (a cloud that converged at a wrong place learns its poor fit as normal);
+        after a test that saw through walls, at every update until the window decides."""
+        p = self.params
+        dropped = (
+            p.recovery_alpha_slow > 0
+            and self.w_slow > 0
+            and self.w_fast < p.recovery_fit_ratio * self.w_slow
+        )
+        if p.recovery_alpha_slow <= 0 or p.recovery_see_through <= 0:
+            self.lost = dropped  # plain augmented MCL (or no recovery at all)
+            return
+        every = p.recovery_spot_check_every
+        spot = every > 0 and self.stats.updates % every == 0
+        if not (dropped or self.lost or spot or self._suspect):
+            return
+        self._estimate = None  # of the weights just computed
+        mounts = [((s.mount[0], s.mount[1]), ends) for s, ends in prepared]
+        through, beams = kidnap.see_through(
+            self.grid, self.estimate.pose, mounts, p.recovery_see_through_margin
+        )
+        self._estimate = None
+        share = through / beams if beams else 0.0
+        self.last_see_through = share
+        self._suspect = share >= p.recovery_see_through  # test every update until decided
+        window = self._see_through
+        window.append(share)
+        mean = sum(window) / len(window)
+        if self.lost:  # hysteresis: a wrong place can sit just under the threshold
+            lost = len(window) < window.maxlen or mean >= LOST_EXIT_SHARE * p.recovery_see_through
+        else:
+            lost = len(window) == window.maxlen and mean >= p.recovery_see_through
+        if lost and not self.lost:
+            self.stats.recoveries += 1
+        self.lost = lost
 
     def _find_weak_direction(self, prepared: list[tuple[RangeScan, NDArray[np.float32]]]) -> None:
         """The direction (map frame) the scans leave unconstrained at the cloud's mean, if
@@ -569,11 +683,15 @@ class Amcl:
     @property
     def random_fraction(self) -> float:
         """Share of particles the next resampling replaces with random ones."""
-        if self.params.recovery_alpha_slow <= 0 or self.w_slow <= 0:
+        if not self.lost or self.params.recovery_alpha_slow <= 0 or self.w_slow <= 0:
             return 0.0
-        return max(0.0, 1.0 - self.w_fast / (self.params.recovery_fit_ratio * self.w_slow))
+        share = max(0.0, 1.0 - self.w_fast / (self.params.recovery_fit_ratio * self.w_slow))
+        if self.params.recovery_see_through > 0:
+            share = max(share, LOST_RANDOM_SHARE)
+        return share
 
-    def _resample(self) -> None:
+    def _resample(self) -> bool:
+        """Resample (with recovery particles while :attr:`lost`); True when any went in."""
         p = self.params
         n_max = p.max_particles
         adaptive = p.min_particles < n_max
@@ -597,13 +715,15 @@ class Amcl:
         self._uniform = True
         self._since_resample = 0
         self.stats.resamples += 1
+        return n_random > 0
 
-    def _recovery_poses(self, n: int) -> Array:
-        """``n`` random free-space poses, the best-fitting of ``recovery_oversample × n``."""
-        k = self.params.recovery_oversample
+    def _recovery_poses(self, n: int, oversample: int = 0) -> Array:
+        """``n`` random free-space poses, the best-fitting of ``recovery_oversample × n``
+        (at most 20000; ``oversample`` overrides both)."""
+        k = oversample or self.params.recovery_oversample
         if k <= 1 or not self._prepared:
             return sample_free_poses(self.grid, n, self.rng)
-        pool = sample_free_poses(self.grid, min(n * k, 20_000), self.rng)
+        pool = sample_free_poses(self.grid, n * k if oversample else min(n * k, 20_000), self.rng)
         loglik, _ = self.model.log_likelihood(pool, self._prepared)
         return pool[np.argpartition(-loglik, n - 1)[:n]] if n < len(pool) else pool
 

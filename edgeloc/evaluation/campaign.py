@@ -263,7 +263,9 @@ def _result(c: _Context, obs: Observation, survived: bool, error: str) -> CaseRe
         recovery = max(0.0, bad[-1] - end) if bad else 0.0
     cpu_load = sum(float(f.value) for f in injection.plan.faults if f.name == "cpu")
     kidnapped = any(f.name == "kidnap" for f in injection.plan.faults)
-    after = [e for t, e, _ in errors if t >= end + (recovery or 0.0)] if kidnapped else []
+    # the ticks after the last bad one (where the recovery time ends)
+    last_bad = bad[-1] if bad else -math.inf
+    after = [e for t, e, _ in errors if t > last_bad] if kidnapped else []
     bounded = (
         recovery is not None and math.isfinite(recovery) and max(after, default=0.0) <= bound_m
         if kidnapped
@@ -365,6 +367,9 @@ def _evidence_of(f: faultspec.Fault, obs: Observation, summary: dict[str, Any]) 
         poor = _counter(obs, summary, "poor_fits")
         if poor:
             parts.append(f"poor_fits={poor}")
+        recoveries = _counter(obs, summary, "recoveries")
+        if recoveries:
+            parts.append(f"recoveries={recoveries}")
         return "status " + ", ".join(parts) if parts else ""
     if f.name == "nan_depth":
         names = ("depth_holes", "depth_fallbacks", "pnp_fallbacks")

@@ -419,6 +419,25 @@ def replay(
     return result
 
 
+def convergence_distance(
+    poses: Array, truth: Array, lost_m: float = LOST_M, hold_m: float = 10.0
+) -> float:
+    """Metres driven (along the truth) until the error first fell below ``lost_m`` and
+    stayed there for the next ``hold_m`` metres; ``inf`` if it never did. Unlike
+    :func:`recovery_distance`, a later excursion of the tracking does not count."""
+    d = np.hypot(poses[:, 0] - truth[:, 0], poses[:, 1] - truth[:, 1])
+    driven = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
+    bad = d > lost_m
+    # the next bad scan at or after each scan (len(d) if none)
+    idx = np.where(bad, np.arange(len(d)), len(d))
+    next_bad = np.minimum.accumulate(idx[::-1])[::-1]
+    for i in np.flatnonzero(~bad):  # evaluation only: a loop over scans is fine here
+        j = next_bad[i]
+        if j == len(d) or driven[j] - driven[i] >= hold_m:
+            return float(driven[i])
+    return math.inf
+
+
 def recovery_distance(poses: Array, truth: Array, since: int, lost_m: float = LOST_M) -> float:
     """Metres driven (along the truth) from scan ``since`` until the error fell below
     ``lost_m`` for good; ``inf`` if it never did."""

@@ -39,6 +39,7 @@ class SimOptions:
     wire_faults: dict[str, str] | None = None  # device -> emulator fault query (with wire)
     stage_hook: Callable[[str], None] | None = None  # Loop stage_hook (injected CPU load)
     vision_mode: str | None = None  # None = [vision] mode
+    global_start: bool = False  # start with no pose instead of the true one
 
 
 @dataclass(frozen=True)
@@ -247,7 +248,10 @@ def build(cfg: Config, options: SimOptions, world: Any = None) -> SimRun:
     rng = np.random.default_rng([loop_params.seed, sim_params.seed])
     fusion = make_fusion(cfg, options.fusion, rng)
     stack = make_localizer(cfg, occupancy, rng, fusion)
-    stack.set_pose(scenario.true_pose)  # the operator's initial pose, as in the paper
+    if options.global_start:
+        stack.global_localization()  # a robot with no saved pose
+    else:
+        stack.set_pose(scenario.true_pose)  # the operator's initial pose, as in the paper
     scenario.follow_route(options.laps, steer_by=lambda: stack.pose()[0])
     camera = SimCamera(scenario, options.camera_hz, options.camera) if fusion is not None else None
     base = SimBase(scenario)

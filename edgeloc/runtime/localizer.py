@@ -3,7 +3,8 @@
 :class:`LocalizationStack` takes odometry (``on_odometry``), scans (``on_scans``) and vision
 results (``on_vision``) and answers :meth:`~LocalizationStack.pose`: the AMCL estimate
 carried forward with odometry. Odometry passes :class:`OdometryGuard` first, so AMCL never
-sees a jump no base can make; without scans the particles still follow the odometry. Why:
+sees a jump no base can make; without scans the particles still follow the odometry, and
+while odometry is late the scans are matched at it carried on at its last velocity. Why:
 docs/localization.md §Localizer.
 """
 
@@ -37,6 +38,9 @@ POOR_FIT_SHARE = 0.2
 FIT_AVERAGE_ALPHA = 0.05  # running average over ~20 good updates
 #: a rejected odometry step is replaced by the last velocity over at most this long
 EXTRAPOLATE_MAX_S = 1.0
+#: no odometry for this long while scans come (a base whose line is down): the scans are
+#: matched at the odometry carried on at its last velocity, for at most EXTRAPOLATE_MAX_S
+ODOMETRY_LATE_S = 0.15  # 1.5 report periods of the rFLEX base
 #: no scan for this long: odometry alone moves the particles (docs/localization.md §Localizer)
 PREDICT_AFTER_S = 0.5
 #: scans older than this are no evidence for the fusion policy's laser test
@@ -85,6 +89,14 @@ class OdometryGuard:
         reach = c.margin * c.max_speed * dt + c.slack_m
         turn = c.margin * self._max_turn * dt + self._slack_yaw
         return math.hypot(step[0], step[1]) <= reach and abs(step[2]) <= turn
+
+    def carried_on(self, guarded: np.ndarray, dt: float) -> np.ndarray:
+        """``guarded`` moved on by the last plausible velocity for ``dt`` seconds (at most
+        :data:`EXTRAPOLATE_MAX_S`): where the base is while its reports are missing."""
+        if self._step_dt <= 0:
+            return guarded
+        scale = min(max(dt, 0.0), EXTRAPOLATE_MAX_S) / self._step_dt
+        return se2_compose(guarded, self._step * scale)
 
     def __call__(self, t: float, raw: np.ndarray) -> np.ndarray:
         raw = np.asarray(raw, dtype=np.float64)
@@ -135,6 +147,8 @@ class LocalizationStack:
         self.lost_sigma_m = lost_sigma_m
         self.odom: np.ndarray | None = None
         self.odom_t: float | None = None
+        self.carried: np.ndarray | None = None  # the odometry carried on while reports are late
+        self.late_odometry = 0  # scan updates matched at carried-on odometry
         self.last_scans: list[Any] = []
         self.last_scans_t: float | None = None
         self.updates = 0
@@ -177,6 +191,9 @@ class LocalizationStack:
             self.amcl.move_to(pose)
         self.odom = pose
         self.odom_t = sample.t
+        # A late report (a reconnected base's catch-up) replaces the carried-on pose: AMCL
+        # then moves by the difference, so the motion is neither lost nor counted twice.
+        self.carried = None
         if self._scans_overdue(sample.t):
             self.predictions += int(self.amcl.update(pose, [NO_RETURNS]))
 
@@ -190,7 +207,11 @@ class LocalizationStack:
             self.amcl.request_update()  # back after a silence: correct at once
         self.last_scans = [s.scan for s in scans]
         self.last_scans_t = t
-        ran = self.amcl.update(self.odom, self.last_scans)
+        odom = self.odom
+        if self.odom_t is not None and t - self.odom_t > ODOMETRY_LATE_S:
+            odom = self.carried = self.odometry_guard.carried_on(self.odom, t - self.odom_t)
+            self.late_odometry += 1
+        ran = self.amcl.update(odom, self.last_scans)
         self.updates += int(ran)
         if ran:
             self._judge_fit(self.amcl.last_fit)
@@ -199,7 +220,7 @@ class LocalizationStack:
 
     def _teach_calibration(self) -> None:
         """The filter's estimate after a correction is the calibration's reference."""
-        if self.odom is not None:
+        if self.odom is not None and self.carried is None:
             self.calibration.reference(self.amcl.pose_at(self.odom), self.amcl.estimate.covariance)
 
     def _judge_fit(self, fit: float) -> None:
@@ -218,8 +239,9 @@ class LocalizationStack:
         if fix is None or self.fusion is None or self.odom is None:
             return None
         fresh = self.last_scans_t is not None and t - self.last_scans_t <= SCAN_MAX_AGE_S
-        decision = self.fusion.apply(self.amcl, fix, t, self.odom, self.last_scans if fresh else [])
-        if decision in ("fuse", "reset", "confirm"):
+        odom = self.odom if self.carried is None else self.carried
+        decision = self.fusion.apply(self.amcl, fix, t, odom, self.last_scans if fresh else [])
+        if decision in ("fuse", "reset", "confirm", "weigh", "inject"):
             self._teach_calibration()
         return decision
 
@@ -227,7 +249,8 @@ class LocalizationStack:
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         est = self.amcl.estimate
-        pose = est.pose if self.odom is None else self.amcl.pose_at(self.odom)
+        odom = self.odom if self.carried is None else self.carried
+        pose = est.pose if odom is None else self.amcl.pose_at(odom)
         return pose, est.covariance
 
     def status(self) -> dict[str, Any]:
@@ -239,6 +262,7 @@ class LocalizationStack:
             "sigma_xy_m": round(sigma, 4),
             "updates": self.updates,
             "predictions": self.predictions,
+            "late_odometry": self.late_odometry,
             "lost": sigma > self.lost_sigma_m,
             "random_fraction": round(self.amcl.random_fraction, 4),
             "odometry_jumps": self.odometry_guard.jumps,
@@ -246,6 +270,9 @@ class LocalizationStack:
             if math.isfinite(self.amcl.last_fit)
             else None,
             "poor_fits": self.poor_fits,
+            # the kidnap test (edgeloc.core.kidnap): recovering now, and how often it began
+            "recovering": self.amcl.lost,
+            "recoveries": self.amcl.stats.recoveries,
             "odom_calibration": self.calibration.status(),
         }
         if self.fusion is not None:

@@ -394,6 +394,7 @@ class Loop:
             "rejections": dict(c.rejections),
             "odometry_jumps": int(stack.get("odometry_jumps", 0)),
             "poor_fits": int(stack.get("poor_fits", 0)),
+            "recoveries": int(stack.get("recoveries", 0)),
             "laser_fit": stack.get("laser_fit"),
             # the learnt odometry errors (edgeloc.core.odom_calibration)
             "odom_calibration": stack.get("odom_calibration"),

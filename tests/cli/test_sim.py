@@ -39,6 +39,29 @@ def test_sim_off_policy_runs_without_camera(tmp_path, capsys):
     assert report["errors"]["n"] == 2
 
 
+def test_sim_global_start_in_a_symmetric_room_localizes_at_the_first_code(tmp_path):
+    # A plain rectangle: the lasers alone cannot tell the robot from its 180° twin (seed 1
+    # takes the twin and drives to the mirrored stop 0); the code over stop 0, seen on the
+    # way to stop 1, can: three frames that agree, and the lasers fit as well there.
+    world = tmp_path / "small.toml"
+    world.write_text(SMALL_WORLD)
+
+    def run(*extra: str) -> dict:
+        out = tmp_path / "run.json"
+        argv = ["sim", "--world", str(world), "--global", "--seed", "1", "--laps", "2"]
+        assert main([*argv, "--json", str(out), *extra]) == 0
+        return json.loads(out.read_text())
+
+    alone = run("--fusion", "off")
+    assert alone["options"]["global_start"] is True
+    assert min(s["error_m"] for s in alone["stops"]) > 2.5  # the twin, for good
+    with_code = run()
+    errors = [s["error_m"] for s in with_code["stops"]]
+    assert errors[0] > 2.5  # no code seen before the first stop
+    assert max(errors[1:]) < 0.1  # from the first code on
+    assert with_code["loop"]["decisions"]["reset"] == 1
+
+
 def test_sim_over_the_wire_runs_the_real_drivers(tmp_path):
     """--wire: real SICK/URG/base drivers over pyserial to emulators fed by the scenario."""
     from edgeloc.evaluation.simjob import SimOptions, build

@@ -101,6 +101,20 @@ def test_error_stats_and_recovery_distance_hand_values():
     assert R.recovery_distance(poses, truth, since=1) == pytest.approx(2.0)
 
 
+def test_convergence_distance_ignores_later_excursions():
+    truth = np.column_stack([np.arange(30.0), np.zeros(30), np.zeros(30)])  # 1 m a scan
+    poses = truth.copy()
+    poses[:4, 1] = 5.0  # globally wrong for scans 0-3
+    poses[20, 1] = 1.0  # a tracking excursion much later
+    assert R.convergence_distance(poses, truth, hold_m=10.0) == pytest.approx(4.0)
+    assert R.recovery_distance(poses, truth, since=0) == pytest.approx(21.0)  # "for good"
+    # Good for less than hold_m before the next bad scan does not count as converged.
+    poses[8, 1] = 1.0
+    assert R.convergence_distance(poses, truth, hold_m=10.0) == pytest.approx(9.0)
+    poses[:, 1] = 5.0
+    assert R.convergence_distance(poses, truth) == math.inf
+
+
 def test_truth_from_csv_and_alignment(tmp_path):
     csv = tmp_path / "t.csv"
     csv.write_text("t,x,y,yaw\n0,0,0,0\n10,10,0,0.2\n")

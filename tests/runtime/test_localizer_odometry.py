@@ -158,3 +158,39 @@ def test_a_catch_up_over_the_gap_passes_but_the_same_step_while_connected_does_n
     drive(teleport, track)
     held = teleport(0.5, np.array([0.2 + 0.75, 0.0, 0.0]))  # 0.75 m in one report period
     assert teleport.jumps == 1 and held[0] == pytest.approx(0.25)
+
+
+def test_while_odometry_is_late_the_scans_are_matched_where_the_base_has_got_to():
+    # A corridor 8 m long along x with a cross wall at its end: the lasers see how far the
+    # robot is. The base reports at 10 Hz at 0.5 m/s, then its line is down for 0.8 s while
+    # the lasers go on; the first report after it carries the 0.4 m driven meanwhile.
+    from fakes.synthetic_maps import add_box, empty_room, scan_at
+
+    from edgeloc.runtime.messages import ScanSample
+
+    occ = empty_room(8.0, 2.0)
+    add_box(occ, 4.0, 0.0, 4.05, 1.0)  # a half wall: x is observable
+    grid = OccupancyMap(occ, 0.05)
+    params = AmclSettings(max_particles=300, min_particles=300, random_seed=1)
+    stack = LocalizationStack(grid, params, np.random.default_rng(1))
+    start = np.array([1.0, 1.5, 0.0])
+    stack.on_odometry(OdomSample(0.0, np.zeros(3)))
+    stack.set_pose(start, np.diag([1e-4, 1e-4, 1e-5]))
+
+    def scans(t: float) -> list[ScanSample]:
+        truth = start + np.array([0.5 * t, 0.0, 0.0])
+        s = scan_at(grid, truth, beams=121, fov=2 * math.pi * 120 / 121, range_max=8.0)
+        return [ScanSample(t, "sick", s)]
+
+    errors = []
+    for k in range(1, 41):  # 4 s; odometry missing from 2.0 s to 2.8 s
+        t = 0.1 * k
+        if not 2.0 < t < 2.85:
+            stack.on_odometry(OdomSample(t, np.array([0.5 * t, 0.0, 0.0])))
+        stack.on_scans(t, scans(t))
+        errors.append(abs(stack.pose()[0][0] - (start[0] + 0.5 * t)))
+    gap = errors[20:28]
+    assert stack.status()["late_odometry"] >= 5
+    assert max(gap) < 0.06  # carried on, not frozen (frozen: 0.4 m behind by 2.8 s)
+    assert max(errors[28:]) < 0.04  # the catch-up is not counted on top
+    assert stack.odometry_guard.jumps == 0

@@ -213,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
         "map": str(map_path),
         **_trajectory_json(result),
         "random_particles": result.amcl.stats.random_particles,
+        "recoveries": result.amcl.stats.recoveries,
         "boxes": [{"pose": list(b.pose), "size": list(b.size)} for b in boxes],
         "odom_calibration": _calibration_json(result),
     }
@@ -227,6 +228,11 @@ def run(args: argparse.Namespace) -> int:
                 "offset_m": math.hypot(kidnap.offset[0], kidnap.offset[1]),
                 "recovered_after_m": replay.recovery_distance(result.poses, truth, kidnap.at),
             }
+        if args.global_start:
+            out["global"] = {
+                "converged_after_m": replay.convergence_distance(result.poses, truth),
+                "localized_for_good_after_m": replay.recovery_distance(result.poses, truth, 0),
+            }
     if args.json:
         write_json(out, args.json, indent=None)  # one line: the poses are long
     summary = (
@@ -239,6 +245,12 @@ def run(args: argparse.Namespace) -> int:
             f"; error mean {100 * e['mean_m']:.1f} cm, max {100 * e['max_m']:.1f} cm, "
             f"lost {100 * e['lost_fraction']:.1f} %"
         )
+    for key, what, value in (
+        ("kidnap", "recovered", "recovered_after_m"),
+        ("global", "converged", "converged_after_m"),
+    ):
+        if key in out:
+            summary += f"; {what} after {out[key][value]:.1f} m"  # type: ignore[index]
     print(summary, file=sys.stderr)
     if args.plot:
         from pathlib import Path

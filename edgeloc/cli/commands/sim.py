@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="seed of every random source ([sim] seed)")
     p.add_argument("--laps", type=int, default=1, help="laps of the route to drive (default 1)")
     p.add_argument(
+        "--global",
+        dest="global_start",
+        action="store_true",
+        help="start with no pose (global localization), as a robot with no saved pose",
+    )
+    p.add_argument(
         "--fusion",
         choices=("gated", "paper", "particles", "off"),
         help="landmark fusion policy ([fusion] policy; off = AMCL alone, no camera)",
@@ -141,6 +147,7 @@ def _drive(args: argparse.Namespace, cfg: Any, world_name: str, changed: bool, s
         camera=args.camera,
         wire=args.wire,
         max_time_s=args.max_time,
+        global_start=args.global_start,
     )
     schedule = None
     if args.faults:
