@@ -1,6 +1,9 @@
 """The campaign reads its evidence from the status record, and judges overloads honestly."""
 
+import math
 from dataclasses import replace
+
+import pytest
 
 from edgeloc.clock import SimClock
 from edgeloc.evaluation import campaign, faults
@@ -110,3 +113,39 @@ def test_unplug_cases_run_long_enough_for_the_device_to_come_back():
     assert campaign.case_duration(plan, 40.0, 20.0) == 20.0 + 2.0 + campaign.REPLUG_RECOVERY_S
     assert campaign.case_duration(faults.parse("garble:sick=1%"), 40.0, 20.0) == 20.0
     assert campaign.case_duration(faults.parse("kidnap@10"), 40.0, 20.0) == 40.0
+
+
+def _kidnap_verdict(errors):
+    """The campaign's verdict on a kidnap@10 case whose per-tick errors are ``errors``."""
+    from edgeloc.evaluation.simjob import SimOptions
+
+    plan = faults.parse("kidnap@10")
+    context = campaign._Context(
+        spec="kidnap@10",
+        opts=SimOptions(),
+        sim_s=30.0,
+        summary={"poor_fits": 3},
+        injection=faults.Injection(plan),
+        end=10.0,
+        bound_m=0.5,
+        wall0=0.0,
+    )
+    obs = observed(counters={"poor_fits": 3})
+    obs.errors = [(t, e, True) for t, e in errors]
+    obs.max_error_m = max(e for _, e in errors)
+    return campaign._result(context, obs, True, "")
+
+
+def test_a_kidnap_is_judged_on_the_ticks_after_its_last_bad_one():
+    # 12 m off from the kidnap at 10 s until 14 s, then within 5 cm: recovered after 4 s.
+    ticks = [(0.1 * k, 0.05 if k < 100 or k > 140 else 12.0) for k in range(300)]
+    result = _kidnap_verdict(ticks)
+    assert result.recovery_s == pytest.approx(4.0)
+    assert result.bounded and result.ok  # the last bad tick itself is not "after"
+    # an excursion over the bound after the recovery fails it
+    ticks[250] = (25.0, 0.8)
+    late = _kidnap_verdict(ticks)
+    assert late.recovery_s == pytest.approx(15.0) and late.bounded
+    ticks[-1] = (29.9, 0.8)  # bad at the end: never recovered
+    never = _kidnap_verdict(ticks)
+    assert never.recovery_s == math.inf and not never.bounded and not never.ok
