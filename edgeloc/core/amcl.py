@@ -501,9 +501,7 @@ class Amcl:
         recovery particles go in until the scans stop seeing through walls at the estimate.
         """
         self._set(sample_free_poses(self.grid, self.params.max_particles, self.rng))
-        recovering = self.params.recovery_alpha_slow > 0 and self.params.recovery_see_through > 0
-        self._informed_start = recovering
-        self.lost = recovering
+        self._informed_start = self.lost = self._kidnap_test_on
         self._see_through.clear()
 
     def request_update(self) -> None:
@@ -608,6 +606,10 @@ class Amcl:
             # with exact odometry). Along it the belief stays the predicted one.
             self.particles = aperture.match_along(self.particles, self.weights, *self._prior_along)
 
+    @property
+    def _kidnap_test_on(self) -> bool:
+        return self.params.recovery_alpha_slow > 0 and self.params.recovery_see_through > 0
+
     def _judge_lost(self, prepared: list[tuple[RangeScan, NDArray[np.float32]]]) -> None:
         """The kidnap test (:mod:`~edgeloc.core.kidnap`) for :attr:`lost`: run at every
         update while the fit has dropped below ``recovery_fit_ratio`` of its long-term
@@ -621,7 +623,7 @@ class Amcl:
             and self.w_slow > 0
             and self.w_fast < p.recovery_fit_ratio * self.w_slow
         )
-        if p.recovery_alpha_slow <= 0 or p.recovery_see_through <= 0:
+        if not self._kidnap_test_on:
             self.lost = dropped  # plain augmented MCL (or no recovery at all)
             return
         every = p.recovery_spot_check_every
@@ -686,9 +688,7 @@ class Amcl:
         if not self.lost or self.params.recovery_alpha_slow <= 0 or self.w_slow <= 0:
             return 0.0
         share = max(0.0, 1.0 - self.w_fast / (self.params.recovery_fit_ratio * self.w_slow))
-        if self.params.recovery_see_through > 0:
-            share = max(share, LOST_RANDOM_SHARE)
-        return share
+        return max(share, LOST_RANDOM_SHARE) if self._kidnap_test_on else share
 
     def _resample(self) -> bool:
         """Resample (with recovery particles while :attr:`lost`); True when any went in."""

@@ -210,6 +210,24 @@ def pose_log_likelihood(particles: Array, mean: ArrayLike, cov: ArrayLike) -> Ar
     return -0.5 * np.einsum("ni,ij,nj->n", d, info, d)
 
 
+def _laser_fits(
+    amcl: Amcl, z: Array, current: Array, scans: list[RangeScan] | None
+) -> Array | None:
+    """Mean beam log-likelihood of the scans at the fix and at AMCL's pose (None without)."""
+    return amcl.fit(np.stack([z, current]), scans) if scans else None
+
+
+def _fits_worse(fit: Array | None, margin: float) -> bool:
+    """The laser fits worse at the fix than at AMCL's pose by more than ``margin``."""
+    return fit is not None and bool(fit[0] < fit[1] - margin)
+
+
+def _at_last_update(amcl: Amcl, z: Array, current: Array) -> Array:
+    """The fix ``z`` (taken where AMCL now says ``current``) moved back to where the
+    particles sit: at AMCL's last filter update."""
+    return se2_compose(z, se2_inverse(se2_between(amcl.estimate.pose, current)))
+
+
 @dataclass
 class _Pending:
     """Inconsistent fixes waiting for corroboration, as map-frame corrections."""
@@ -303,8 +321,8 @@ class LandmarkFusion:
                 return self._decide(
                     fix.t, "confirm", "consistent, AMCL already more certain", d2, z, current
                 )
-            fit = amcl.fit(np.stack([z, current]), scans) if scans else None
-            if fit is not None and fit[0] < fit[1] - self.params.fuse_veto_margin:
+            fit = _laser_fits(amcl, z, current, scans)
+            if _fits_worse(fit, self.params.fuse_veto_margin):
                 reason = "consistent, but the laser fits worse at the fix"
                 detail = f"{fit[0]:.2f} vs {fit[1]:.2f}"
                 return self._decide(fix.t, "reject", reason, d2, z, current, detail)
@@ -322,8 +340,7 @@ class LandmarkFusion:
         return self._decide(fix.t, "reset", reason, d2, z, current)
 
     def _fuse(self, amcl: Amcl, current: Array, p: Array, z: Array, r: Array) -> None:
-        # The particles sit at the last filter update; move the fix back there.
-        back = se2_compose(z, se2_inverse(se2_between(amcl.estimate.pose, current)))
+        back = _at_last_update(amcl, z, current)
         amcl.reweight(pose_log_likelihood(amcl.particles, back, r))
         n = amcl.particles.shape[0]
         if effective_sample_size(amcl.weights) < self.params.min_effective_share * n:
@@ -342,8 +359,8 @@ class LandmarkFusion:
         scans: list[RangeScan] | None,
     ) -> str | None:
         p = self.params
-        fit = amcl.fit(np.stack([z, current]), scans) if scans else None
-        if fit is not None and fit[0] < fit[1] - p.reset_veto_margin:
+        fit = _laser_fits(amcl, z, current, scans)
+        if _fits_worse(fit, p.reset_veto_margin):
             # The laser says AMCL is right where it is: one code seen at 30 Hz "agrees"
             # with itself three times in 0.1 s, so agreement alone is no evidence.
             self._pending.corrections.clear()
@@ -379,8 +396,8 @@ class LandmarkFusion:
         current = amcl.pose_at(odom)
         est = amcl.estimate
         d2 = mahalanobis2(current, est.covariance, z, r)
-        fit = amcl.fit(np.stack([z, current]), scans) if scans else None
-        if fit is not None and fit[0] < fit[1] - p.weigh_veto_margin:
+        fit = _laser_fits(amcl, z, current, scans)
+        if _fits_worse(fit, p.weigh_veto_margin):
             reason = "the laser fits worse at the fix"
             detail = f"{fit[0]:.2f} vs {fit[1]:.2f}"
             return self._decide(fix.t, "reject", reason, d2, z, current, detail)
@@ -407,7 +424,7 @@ class LandmarkFusion:
         if support < p.inject_support:
             if fit is None:
                 why = "no scans"
-            elif fit[0] < fit[1] - p.inject_fit_margin:
+            elif _fits_worse(fit, p.inject_fit_margin):
                 why = "the laser fits better at AMCL's pose"
             else:
                 why = "injected a moment ago"
@@ -449,13 +466,12 @@ class LandmarkFusion:
         """Replace the lightest ``inject_share`` of the particles by draws around the fix when
         the laser fits there at least as well as at AMCL's pose; returns how many."""
         p = self.params
-        if fit is None or fit[0] < fit[1] - p.inject_fit_margin or not self._inject_due(t):
+        if fit is None or _fits_worse(fit, p.inject_fit_margin) or not self._inject_due(t):
             return 0
         k = int(p.inject_share * amcl.particles.shape[0])
         if k == 0:
             return 0
-        # The particles sit at the last filter update; move the fix back there.
-        back = se2_compose(z, se2_inverse(se2_between(amcl.estimate.pose, current)))
+        back = _at_last_update(amcl, z, current)
         amcl.inject(gaussian_poses(back, r, k, self.rng))
         self._last_inject = t
         return k

@@ -428,14 +428,12 @@ def convergence_distance(
     d = np.hypot(poses[:, 0] - truth[:, 0], poses[:, 1] - truth[:, 1])
     driven = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
     bad = d > lost_m
-    # the next bad scan at or after each scan (len(d) if none)
-    idx = np.where(bad, np.arange(len(d)), len(d))
-    next_bad = np.minimum.accumulate(idx[::-1])[::-1]
-    for i in np.flatnonzero(~bad):  # evaluation only: a loop over scans is fine here
-        j = next_bad[i]
-        if j == len(d) or driven[j] - driven[i] >= hold_m:
-            return float(driven[i])
-    return math.inf
+    n = len(d)
+    # the next bad scan at or after each scan (n if none), and the driving until it
+    next_bad = np.minimum.accumulate(np.where(bad, np.arange(n), n)[::-1])[::-1]
+    ahead = driven[np.minimum(next_bad, n - 1)] - driven
+    held = np.flatnonzero(~bad & ((next_bad == n) | (ahead >= hold_m)))
+    return float(driven[held[0]]) if held.size else math.inf
 
 
 def recovery_distance(poses: Array, truth: Array, since: int, lost_m: float = LOST_M) -> float:

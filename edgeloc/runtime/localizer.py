@@ -92,10 +92,9 @@ class OdometryGuard:
 
     def carried_on(self, guarded: np.ndarray, dt: float) -> np.ndarray:
         """``guarded`` moved on by the last plausible velocity for ``dt`` seconds (at most
-        :data:`EXTRAPOLATE_MAX_S`): where the base is while its reports are missing."""
-        if self._step_dt <= 0:
-            return guarded
-        scale = min(max(dt, 0.0), EXTRAPOLATE_MAX_S) / self._step_dt
+        :data:`EXTRAPOLATE_MAX_S`): where the base is while its reports are missing, or
+        instead of a rejected jump."""
+        scale = min(dt, EXTRAPOLATE_MAX_S) / self._step_dt if self._step_dt > 0 else 0.0
         return se2_compose(guarded, self._step * scale)
 
     def __call__(self, t: float, raw: np.ndarray) -> np.ndarray:
@@ -111,9 +110,7 @@ class OdometryGuard:
             else:
                 self.jumps += 1
                 self.last_jump = step
-                moving = min(dt, EXTRAPOLATE_MAX_S)
-                scale = moving / self._step_dt if self._step_dt > 0 else 0.0
-                guarded = se2_compose(self._guarded, self._step * scale)
+                guarded = self.carried_on(self._guarded, dt)
                 self.offset = se2_compose(guarded, se2_inverse(raw))
                 log.warning(
                     "odometry jump of %.2f m / %.0f° in %.2f s ignored",
@@ -239,17 +236,22 @@ class LocalizationStack:
         if fix is None or self.fusion is None or self.odom is None:
             return None
         fresh = self.last_scans_t is not None and t - self.last_scans_t <= SCAN_MAX_AGE_S
-        odom = self.odom if self.carried is None else self.carried
-        decision = self.fusion.apply(self.amcl, fix, t, odom, self.last_scans if fresh else [])
+        scans = self.last_scans if fresh else []
+        decision = self.fusion.apply(self.amcl, fix, t, self._odom_now, scans)
         if decision in ("fuse", "reset", "confirm", "weigh", "inject"):
             self._teach_calibration()
         return decision
+
+    @property
+    def _odom_now(self) -> np.ndarray | None:
+        """The odometry pose now: carried on while reports are late, else the last one."""
+        return self.odom if self.carried is None else self.carried
 
     # ------------------------------------------------------------------ outputs
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         est = self.amcl.estimate
-        odom = self.odom if self.carried is None else self.carried
+        odom = self._odom_now
         pose = est.pose if odom is None else self.amcl.pose_at(odom)
         return pose, est.covariance
 
