@@ -201,13 +201,18 @@ def edge_model(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
 _PROFILE_HALF = 0.7  # modules either side of the predicted edge
 
 
+@lru_cache(maxsize=4)
+def _symbol_corners32(n: int) -> np.ndarray:
+    out = symbol_corners(n).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def homography_from_corners(corners: NDArray[np.float64], n: int = QR_MODULES) -> np.ndarray:
     """Module coordinates (0…n) → image pixels, from the four corners."""
     import cv2
 
-    return cv2.getPerspectiveTransform(
-        symbol_corners(n).astype(np.float32), np.asarray(corners, dtype=np.float32)
-    ).astype(np.float64)
+    return cv2.getPerspectiveTransform(_symbol_corners32(n), corners.astype(np.float32))
 
 
 @dataclass(frozen=True)
@@ -224,10 +229,12 @@ def refine_corners(
     modules: int = QR_MODULES,
     passes: int = 1,
 ) -> Refinement:
-    """Sub-pixel corners from the finder-pattern edges (docs/vision.md §QR detection)."""
+    """Sub-pixel corners from the finder-pattern edges (docs/vision.md §QR detection).
+
+    Hot (every tracked frame): a few dozen whole-array operations, no per-point Python."""
     import cv2
 
-    pts0, normals, axis, value, _ = edge_model(modules)
+    n_edges = len(edge_model(modules)[0])
     (ax, ay), (bx, by), (cx, cy), (dx, dy) = corners.tolist()
     side = 0.25 * (
         math.hypot(bx - ax, by - ay)
@@ -250,19 +257,22 @@ def refine_corners(
         return Refinement(corners, math.nan, 0.0, False)
     img = grey[y0:y1, x0:x1].astype(np.float32)
     h = homography_from_corners(corners, modules)
-    shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
     quality, sigma, ok = 0.0, math.nan, False
     for _ in range(passes):
+        # the crop's homography: h followed by the shift to the crop's origin
+        hs = h.copy()
+        hs[0] -= x0 * h[2]
+        hs[1] -= y0 * h[2]
         # profiles laid out (k, N): every reduction below runs across the N edge points
-        maps = cv2.perspectiveTransform(samples, shift @ h).reshape(k, len(pts0), 2)
-        prof = cv2.remap(
-            img, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        )
-        contrast = median_of(prof.max(axis=0) - prof.min(axis=0))
+        maps = cv2.perspectiveTransform(samples, hs).reshape(k, n_edges, 2)
+        prof = cv2.remap(img, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        spread = prof.max(axis=0)
+        spread -= prof.min(axis=0)
+        contrast = median_of(spread)
         if contrast < 8.0:
             return Refinement(corners, math.nan, 0.0, False)
-        grad = np.diff(prof, axis=0)
-        grad *= polarity32[None, :]
+        grad = prof[1:] - prof[:-1]
+        grad *= polarity32
         np.maximum(grad, 0.0, out=grad)
         mass = grad.sum(axis=0)
         offset = (mid @ grad) / np.maximum(mass, 1e-9)
@@ -270,21 +280,26 @@ def refine_corners(
         n_good = int(np.count_nonzero(good))
         if n_good < 40:
             return Refinement(corners, math.nan, 0.0, False)
-        found_mod = pts0[good] + offset[good, None] * normals[good]
-        found_px = cv2.perspectiveTransform(found_mod.reshape(1, -1, 2), h).reshape(-1, 2)
-        fitted = _fit_inverse_homography(found_px, axis[good], value[good])
+        fitted = _fit_correction(modules, offset, good)
         if fitted is None:
             return Refinement(corners, math.nan, 0.0, False)
-        g, rms_mod = fitted
-        h = np.linalg.inv(g)
+        c_inv, rms_mod = fitted
+        h = h @ c_inv
         h /= h[2, 2]
-        quality = min(1.0, contrast / 128.0) * n_good / len(pts0)
+        quality = min(1.0, contrast / 128.0) * n_good / n_edges
         sigma = rms_mod * module_px
         ok = True
-    new = cv2.perspectiveTransform(symbol_corners(modules).reshape(1, 4, 2), h).reshape(4, 2)
+    new = cv2.perspectiveTransform(_symbol_corners64(modules), h)[0]
     if float(np.abs(new - corners).max()) > 1.5 * module_px + 1.0:
         return Refinement(corners, math.nan, quality, False)
     return Refinement(new, sigma, quality, ok)
+
+
+@lru_cache(maxsize=4)
+def _symbol_corners64(n: int) -> np.ndarray:
+    out = symbol_corners(n)[None]
+    out.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=4)
@@ -445,42 +460,87 @@ def _format_distance(word: int) -> int:
     return int(_format_distance_table()[word])
 
 
-def _fit_inverse_homography(
-    px: np.ndarray, axis: np.ndarray, value: np.ndarray
-) -> tuple[np.ndarray, float] | None:
-    """G (image → modules) with (G p)_axis / (G p)_z = value for each edge point.
+@lru_cache(maxsize=4)
+def _fit_model(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The edge model in normalised module coordinates (centre 0, half-width 1), laid out
+    for :func:`_fit_correction`: points and normals as homogeneous rows (N, 3), the
+    coefficients of each point's constraint row (N, 3: vertical, horizontal, -target),
+    whether it is on a vertical edge, and the normalisation's scale."""
+    pts0, normals, axis, value, _ = edge_model(n)
+    s, c = 2.0 / n, 0.5 * n
+    p3 = np.column_stack([(pts0 - c) * s, np.ones(len(pts0))])
+    n3 = np.column_stack([normals * s, np.zeros(len(pts0))])
+    target = (value - c) * s
+    vert = axis == 0
+    coef = np.column_stack([vert, ~vert, -target]).astype(np.float64)
+    for arr in (p3, n3, coef, vert):
+        arr.setflags(write=False)
+    return p3, n3, coef, vert, s
 
-    Linear DLT on normalised pixels, then one reweighted pass: geometric scaling (rows
-    divided by their denominator) and Tukey weights on the residuals. Returns G and the
+
+@lru_cache(maxsize=4)
+def _normalisation(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Module coordinates → normalised ones (centre 0, half-width 1), and back."""
+    s, c = 2.0 / n, 0.5 * n
+    fwd = np.array([[s, 0.0, -s * c], [0.0, s, -s * c], [0.0, 0.0, 1.0]])
+    back = np.array([[1.0 / s, 0.0, c], [0.0, 1.0 / s, c], [0.0, 0.0, 1.0]])
+    fwd.setflags(write=False)
+    back.setflags(write=False)
+    return fwd, back
+
+
+def _fit_correction(
+    n: int, offset: np.ndarray, good: np.ndarray
+) -> tuple[np.ndarray, float] | None:
+    """The homography C⁻¹ (module coordinates → the current estimate's module coordinates)
+    that puts every found edge point back on its line: found at ``offset`` modules along
+    its normal from where the current homography predicts it (``good`` ones only).
+
+    The edges are fitted in the current estimate's own normalised module frame, where the
+    correction is close to the identity and well conditioned: linear DLT, then one
+    reweighted pass (geometric scaling, Tukey weights) if any residual is an outlier.
+    Returns C⁻¹ (so that ``h @ C⁻¹`` is the refined module → pixel homography) and the
     RMS inlier residual in modules.
     """
-    mu = px.mean(axis=0)
-    d = px - mu
-    sc = math.sqrt(2.0) / max(float(np.hypot(d[:, 0], d[:, 1]).mean()), 1e-9)
-    p = np.empty((len(px), 3))
-    p[:, :2] = d * sc
-    p[:, 2] = 1.0
-    vert = (axis == 0)[:, None]
-    rows = np.concatenate([p * vert, p * ~vert, -value[:, None] * p], axis=1)
+    p3, n3, coef_all, vert_all, s = _fit_model(n)
+    p = (p3 + offset[:, None] * n3)[good]  # found points, normalised (x, y, 1)
+    coef = coef_all[good]
+    vert = vert_all[good]
+    target = -coef[:, 2]
+    rows = (coef[:, :, None] * p[:, None, :]).reshape(len(p), 9)
     w = None
     g = np.zeros((3, 3))
     for _ in range(2):
         m = rows.T @ rows if w is None else (rows * w[:, None]).T @ rows
         g = np.linalg.eigh(m)[1][:, 0].reshape(3, 3)  # least-squares null vector
         q = p @ g.T
-        if float(np.abs(q[:, 2]).min()) < 1e-12:
+        qz = q[:, 2]
+        if float(np.abs(qz).min()) < 1e-12:
             return None
-        resid = np.where(vert[:, 0], q[:, 0], q[:, 1]) / q[:, 2] - value
-        scale = max(1.4826 * median_of(np.abs(resid)), 0.02)
+        resid = np.where(vert, q[:, 0], q[:, 1]) / qz - target  # normalised units
+        scale = max(1.4826 * median_of(np.abs(resid)), 0.02 * s)
         u = resid / (4.685 * scale)
         if w is None and float(np.abs(u).max()) < 1.0:
             break  # no outlier edge: the reweighted pass would change next to nothing
-        w = np.maximum(1.0 - u * u, 0.0) ** 2 / (q[:, 2] * q[:, 2])
+        w = np.maximum(1.0 - u * u, 0.0) ** 2 / (qz * qz)
     inl = np.abs(u) < 1.0
-    if int(np.count_nonzero(inl)) < 20:
+    n_inl = int(np.count_nonzero(inl))
+    if n_inl < 20:
         return None
-    norm = np.array([[sc, 0.0, -sc * mu[0]], [0.0, sc, -sc * mu[1]], [0.0, 0.0, 1.0]])
-    return g @ norm, float(np.sqrt(np.mean(resid[inl] ** 2)))
+    ok, g_inv = cv2_invert(g)
+    if not ok:
+        return None
+    fwd, back = _normalisation(n)
+    r = resid[inl]
+    return back @ g_inv @ fwd, math.sqrt(float(r @ r) / n_inl) / s
+
+
+def cv2_invert(m: np.ndarray) -> tuple[bool, np.ndarray]:
+    """A 3x3 inverse (cv2's, a fraction of numpy's call overhead); ok False if singular."""
+    import cv2
+
+    ok, inv = cv2.invert(m)
+    return bool(ok), inv
 
 
 # --------------------------------------------------------------------------- detect
