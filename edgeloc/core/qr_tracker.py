@@ -35,6 +35,14 @@ from edgeloc.core.qr import (
 MAX_GRID_ERRORS = 4
 _NEVER = 1 << 30  # frames since a full-frame scan, before the first one
 MIN_GRID_COMPARED = 0.6
+# The textured search (``texture_contrast``): sample step, box padding and alignment, and
+# the box area
+# beyond which the full frame is decoded instead (cropping would save little).
+TEXTURE_STEP = 4
+TEXTURE_PAD_PX = 32
+TEXTURE_ALIGN_PX = 8  # zxing's local-average binariser works in 8x8 blocks
+TEXTURE_FULL_SHARE = 0.6
+_KERNEL_3X3 = np.ones((3, 3), np.uint8)
 
 
 @dataclass(eq=False)
@@ -78,14 +86,17 @@ class Tracker:
     and, with ``still_diff`` > 0, skips a frame that differs from the last searched one
     (which found nothing) by less than ``still_diff`` grey levels at every pixel of an
     8x8-decimated thumbnail: standing still, nothing new can have come into view
-    (``still`` tells a caller so after the update).
+    (``still`` tells a caller so after the update). With ``texture_contrast`` > 0 that
+    search decodes only the box around the frame's texture (:func:`textured_box`), and
+    nothing on a bare frame; the full frame if the box covers most of it.
     ``roi_fallback`` (e.g. the paper's threshold) is applied to a track's crop and
     decoded again when the plain crop fails: cheap, since the crop is small, and it
     rescues codes under glare.
 
     Counters: ``full_frames`` (full-frame decodes), ``roi_decodes`` (tracked crops looked
     at, decoded or followed), ``roi_followed`` (of those, followed without decoding),
-    ``still_skips`` (searches skipped on an unchanged frame).
+    ``still_skips`` (searches skipped on an unchanged frame), ``texture_crops`` and
+    ``texture_skips`` (searches decoded in the textured box, and skipped as bare).
     After each update ``searched`` tells whether the full frame was scanned and ``grey``
     holds that frame's grey image (None otherwise), for a caller's own full-frame pass.
     """
@@ -105,6 +116,7 @@ class Tracker:
         search_every: int = 1,
         search_downscale: int = 1,
         still_diff: int = 0,
+        texture_contrast: int = 0,
     ) -> None:
         self.margin = margin
         self.roi_fallback = roi_fallback
@@ -117,6 +129,7 @@ class Tracker:
         self.search_every = max(1, search_every)
         self.search_downscale = max(1, search_downscale)
         self.still_diff = still_diff
+        self.texture_contrast = texture_contrast
         self.searched = False  # whether the last update scanned the full frame
         self.still = False  # whether the last update skipped its search on a still frame
         self._searched_thumb: NDArray[np.uint8] | None = None  # of the last empty search
@@ -128,6 +141,8 @@ class Tracker:
         self.roi_decodes = 0
         self.roi_followed = 0
         self.still_skips = 0
+        self.texture_crops = 0
+        self.texture_skips = 0
 
     def reset(self) -> None:
         self._tracks.clear()
@@ -188,29 +203,56 @@ class Tracker:
                 self.still_skips += 1
         self.grey = None
         if self.searched:
-            grey = self.grey = as_grey(image, order)
             self._frames_since_full = 0
             self.full_frames += 1
             searching = not self._tracks and not found
-            raw = (
-                self._search_downscaled(grey)
-                if searching and self.search_downscale > 1
-                else decode_any_size(grey, self._decode)
-            )
+            box = self._search_box(image) if searching else (0, 0, w, h)
+            offset = np.array(box[:2] if box is not None else (0, 0), dtype=np.float64)
+            if box is None:
+                grey, raw = None, []
+            elif box == (0, 0, w, h):
+                grey = self.grey = as_grey(image, order)
+                raw = (
+                    self._search_downscaled(grey)
+                    if searching and self.search_downscale > 1
+                    else decode_any_size(grey, self._decode)
+                )
+            else:
+                x0, y0, x1, y1 = box
+                grey = as_grey(np.ascontiguousarray(image[y0:y1, x0:x1]), order)
+                raw = decode_any_size(grey, self._decode)
             self._searched_thumb = thumb if searching and not raw else None
             for text, c, n in raw:
-                if already_seen([f.detection for f in found if f.decoded], text, c):
+                at = c + offset  # in full-frame pixels
+                if already_seen([f.detection for f in found if f.decoded], text, at):
                     continue
-                under = [f for f in found if _covers(f.detection, c)]
+                under = [f for f in found if _covers(f.detection, at)]
                 if under and all(f.detection.payload == text for f in under):
                     found = [_Found(f.detection, None, True) if f in under else f for f in found]
                     continue  # a followed code confirmed by the decoder
                 # a decoded code overrides a followed one in its place (e.g. swapped)
                 found = [f for f in found if f not in under]
+                assert grey is not None  # raw is empty without an image to decode
                 d, grid = self._decoded(grey, text, c, n, known.get(text) or None)
-                found.append(_Found(d, grid, True))
+                found.append(_Found(shifted(d, offset), grid, True))
         self._update_tracks(found)
         return [f.detection for f in found]
+
+    def _search_box(self, image: NDArray[np.uint8]) -> tuple[int, int, int, int] | None:
+        """Where the search decodes: the full frame, or with ``texture_contrast`` the box
+        around the textured part (None: bare ceiling, nothing to decode); counted."""
+        h, w = image.shape[:2]
+        if self.texture_contrast <= 0:
+            return (0, 0, w, h)
+        box = textured_box(image, self.texture_contrast)
+        if box is None:
+            self.texture_skips += 1
+            return None
+        x0, y0, x1, y1 = box
+        if (x1 - x0) * (y1 - y0) > TEXTURE_FULL_SHARE * w * h:
+            return (0, 0, w, h)
+        self.texture_crops += 1
+        return box
 
     def _search_downscaled(self, grey: NDArray[np.uint8]) -> list[Decoded]:
         """Decode the frame decimated by ``search_downscale`` (corners in full-size pixels:
@@ -290,6 +332,41 @@ class Tracker:
                 t.velocity = np.zeros((4, 2))
                 kept.append(t)
         self._tracks = kept
+
+
+def textured_box(
+    image: NDArray[np.uint8], contrast: int, pad_px: int = TEXTURE_PAD_PX
+) -> tuple[int, int, int, int] | None:
+    """The box ``(x0, y0, x1, y1)`` around every place where a code could be: where the
+    grey frame, sampled every :data:`TEXTURE_STEP` pixels, changes by at least
+    ``contrast`` levels within 3x3 samples, widened by ``pad_px`` (the quiet zone and the
+    decoder's binarisation window, 5x5 blocks of 8 px) and aligned to those blocks. None
+    if nowhere does (bare ceiling).
+
+    Any readable code passes: its modules are at least 2 px and its finder cores 3 modules
+    wide, so samples 4 px apart land on dark and light modules side by side (the bench's
+    decoded frames: 92 levels or more)."""
+    import cv2
+
+    h, w = image.shape[:2]
+    thumb = cv2.resize(
+        image, (w // TEXTURE_STEP, h // TEXTURE_STEP), interpolation=cv2.INTER_NEAREST
+    )
+    if thumb.ndim == 3:
+        thumb = cv2.cvtColor(thumb, cv2.COLOR_RGB2GRAY)
+    grad = cv2.morphologyEx(thumb, cv2.MORPH_GRADIENT, _KERNEL_3X3)
+    _, mask = cv2.threshold(grad, contrast - 1, 255, cv2.THRESH_BINARY)
+    x, y, bw, bh = cv2.boundingRect(mask)  # of the non-zero pixels
+    if bw == 0:
+        return None
+    s, a = TEXTURE_STEP, TEXTURE_ALIGN_PX
+    # on the decoder's block grid, so that it binarises the code as in the full frame
+    return (
+        max((x * s - pad_px) // a * a, 0),
+        max((y * s - pad_px) // a * a, 0),
+        min(-(-((x + bw) * s + pad_px) // a) * a, w),
+        min(-(-((y + bh) * s + pad_px) // a) * a, h),
+    )
 
 
 def _thumbnail(image: NDArray[np.uint8]) -> NDArray[np.uint8]:

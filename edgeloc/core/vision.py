@@ -139,6 +139,15 @@ class VisionSettings:
         minimum=0,
         maximum=255,
     )
+    search_texture: int = key(
+        24,
+        "with no code tracked, decode only the box around the frame's texture: where grey "
+        "levels 4 px apart differ by at least this much (24: the decoder's own flat-block "
+        "limit; none: skip the frame); 0 = the whole frame (measured in the loop: "
+        "docs/vision.md, search choices)",
+        minimum=0,
+        maximum=255,
+    )
     depth_method: str = key(
         "plane",
         "plane = robust plane through the depth inside the code, corner rays intersected; "
@@ -282,6 +291,7 @@ class VisionPipeline:
                 search_every=params.search_every,
                 search_downscale=params.search_downscale,
                 still_diff=params.search_still_diff,
+                texture_contrast=params.search_texture,
             )
             if params.tracker and params.mode == "ours"
             else None

@@ -318,6 +318,7 @@ _BEFORE = {
     "search_every": 1,
     "search_downscale": 1,
     "search_still_diff": 0,
+    "search_texture": 0,
     "light_gain_retry": False,
     "light_fallback_every": 2,
 }
@@ -349,6 +350,15 @@ SEARCH_CHOICES: dict[str, dict[str, int | bool]] = {
         "light_gain_retry": True,
         "light_fallback_every": 6,
         "search_still_diff": 24,
+    },
+    **{
+        f"brightened + threshold every 6th, textured box (contrast {c})": {
+            **_BEFORE,
+            "light_gain_retry": True,
+            "light_fallback_every": 6,
+            "search_texture": c,
+        }
+        for c in (48,)
     },
 }
 
