@@ -194,7 +194,9 @@ def test_a_crash_inside_libfreenect_kills_only_the_capture_process(shim, tmp_pat
 
 def test_record_command_re_records_a_replay_byte_for_byte(shim, tmp_path):
     frames, _ = synthetic_frames(3)
-    source = write_recording(tmp_path / "src", frames, tilt=UP)
+    # 5 frames a second, not 30: playback is real time, and on a loaded host a recorder
+    # that falls a frame behind would record the next one (seen once in a full run)
+    source = write_recording(tmp_path / "src", frames, tilt=UP, rate_hz=5.0)
     code = "import sys; from edgeloc.cli.main import main; sys.exit(main(sys.argv[1:]))"
     proc = fakenect.run_python(
         code, source, shim, "record", "kinect", str(tmp_path / "dst"), "--frames", "3"

@@ -546,6 +546,9 @@ def test_every_tick_is_published_whatever_the_burst_period(period):
         node = Ros2Node(settings(port, publish_period_s=period), GRID, PoseRequests())
         with running(node):
             assert node.ready.wait(10.0), node.failure
+            # the map (from the node's cache) arriving says the route to us is up: a pose
+            # sent before that could be lost on a loaded host (seen once, period 0)
+            wait_for(lambda: collector.samples["map"], 10.0)
             for i in range(8):
                 node.observe(tick(i * 0.1, pose=(float(i), 2.0, 0.5)))
             wait_for(lambda: len(collector.samples["amcl_pose"]) >= 8, 10.0)
