@@ -51,13 +51,35 @@ BUDGET_MEASUREMENT = {
 }
 
 
+def speed_probe_ms(repeat: int = 3, clock: Callable[[], float] = time.process_time) -> float:
+    """CPU milliseconds of one fixed workload (a numpy sort and a Python loop, about what
+    the loop mixes), the least of ``repeat``: how fast this host runs now. Load average and
+    steal can both look quiet on a host whose CPU time still runs slow (a busy neighbour on
+    the same physical core); on this bench's reference host the probe read 12 ms on a day
+    every figure was 1.5-3x that of a quiet run (the README's bench section)."""
+    import numpy as np
+
+    data = np.random.default_rng(0).random(100_000)
+    best = math.inf
+    for _ in range(repeat):
+        t0 = clock()
+        np.sort(data)
+        acc = 0
+        for i in range(50_000):
+            acc += i * i
+        best = min(best, clock() - t0)
+    return 1000.0 * best
+
+
 class HostLoad:
     """The host's load while a measurement runs: the 1-minute load average at its end
-    (``/proc/loadavg``) and the share of CPU time the hypervisor stole during it, over
-    every CPU (``/proc/stat``, the ``steal`` column). A figure taken beside other work
-    reads high; these say whether it was."""
+    (``/proc/loadavg``), the share of CPU time the hypervisor stole during it, over
+    every CPU (``/proc/stat``, the ``steal`` column), and the :func:`speed_probe_ms` before
+    and after it. A figure taken beside other work reads high; these say whether it was."""
 
-    def __init__(self) -> None:
+    def __init__(self, probe: bool = True) -> None:
+        self._probe = probe
+        self._probe_start = speed_probe_ms() if probe else math.nan
         self._start = self._cpu_jiffies()
         self.start_load = self._load()
 
@@ -87,7 +109,13 @@ class HostLoad:
         steal = math.nan
         if self._start is not None and end is not None and end[0] > self._start[0]:
             steal = 100.0 * (end[1] - self._start[1]) / (end[0] - self._start[0])
-        return {"load_1m": load, "load_1m_start": self.start_load, "steal_pct": steal}
+        probe = 0.5 * (self._probe_start + speed_probe_ms()) if self._probe else math.nan
+        return {
+            "load_1m": load,
+            "load_1m_start": self.start_load,
+            "steal_pct": steal,
+            "probe_ms": probe,
+        }
 
 
 def measured(
@@ -660,7 +688,9 @@ def _measurement_note(r: dict[str, Any], measurement: str) -> str:
     load = r.get("host_load", {}).get(measurement)
     if not load:
         return ""
-    return f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %]"
+    probe = load.get("probe_ms", math.nan)
+    speed = "" if math.isnan(probe) else f", probe {probe:.1f} ms"
+    return f" [load {load['load_1m']:.2f}, steal {load['steal_pct']:.1f} %{speed}]"
 
 
 def scaling_table(r: dict[str, Any]) -> str:

@@ -69,12 +69,15 @@ def test_the_loop_budget_is_judged_on_the_robot_process():
 
 
 def test_every_budget_line_says_the_host_load_it_ran_under():
-    load = {"load_1m": 0.42, "load_1m_start": 0.3, "steal_pct": 1.5}
+    load = {"load_1m": 0.42, "load_1m_start": 0.3, "steal_pct": 1.5, "probe_ms": 12.25}
     r = figures(host_load={name: load for name in set(bench.BUDGET_MEASUREMENT.values())})
     text = bench.table(r)
     budget_lines = [line for line in text.splitlines() if "<= " in line or "(budget" in line]
     assert budget_lines
-    assert all("[load 0.42, steal 1.5 %]" in line for line in budget_lines)
+    assert all("[load 0.42, steal 1.5 %, probe 12.2 ms]" in line for line in budget_lines)
+    # an older record without the probe still reads
+    del load["probe_ms"]
+    assert "[load 0.42, steal 1.5 %]" in bench.table(r)
 
 
 def test_host_load_is_measured_around_a_figure():
@@ -82,8 +85,14 @@ def test_host_load_is_measured_around_a_figure():
     got = bench.measured(out, "x", lambda: {"figure": 1.0})
     assert got == {"figure": 1.0} and out["figure"] == 1.0
     load = out["host_load"]["x"]
-    assert set(load) == {"load_1m", "load_1m_start", "steal_pct"}
+    assert set(load) == {"load_1m", "load_1m_start", "steal_pct", "probe_ms"}
     assert load["load_1m"] >= 0 and (math.isnan(load["steal_pct"]) or load["steal_pct"] >= 0)
+    assert 0.1 < load["probe_ms"] < 10_000
+
+
+def test_the_speed_probe_times_a_fixed_workload_in_cpu_time():
+    clock = iter([0.0, 0.030, 1.0, 1.020, 2.0, 2.025]).__next__  # passes of 30, 20, 25 ms
+    assert bench.speed_probe_ms(3, clock) == pytest.approx(20.0)  # the least disturbed
 
 
 def test_rows_skip_missing_figures():
