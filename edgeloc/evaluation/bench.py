@@ -55,8 +55,9 @@ def speed_probe_ms(repeat: int = 3, clock: Callable[[], float] = time.process_ti
     """CPU milliseconds of one fixed workload (a numpy sort and a Python loop, about what
     the loop mixes), the least of ``repeat``: how fast this host runs now. Load average and
     steal can both look quiet on a host whose CPU time still runs slow (a busy neighbour on
-    the same physical core); on this bench's reference host the probe read 12 ms on a day
-    every figure was 1.5-3x that of a quiet run (the README's bench section)."""
+    the same physical core). It tracks the figures: three runs here, the host at three
+    speeds, gave a probe of 11.0, 13.0 and 17.1 ms beside an AMCL update of 1.25, 1.58 and
+    1.99 ms (0.114-0.121 ms of AMCL per ms of probe)."""
     import numpy as np
 
     data = np.random.default_rng(0).random(100_000)
