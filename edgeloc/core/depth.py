@@ -503,30 +503,41 @@ def fit_plane(
 def refit_plane(
     points: ArrayLike, previous: Plane, *, inlier_m: float = 0.01, min_share: float = 0.7
 ) -> Plane | None:
-    """One weighted refit starting from last frame's plane (tracking: a level robot sees
-    the same ceiling plane from frame to frame). None if too few points still fit it,
-    so the caller falls back to :func:`fit_plane`."""
+    """One refit starting from last frame's plane (tracking: a level robot sees the same
+    ceiling plane from frame to frame). None if too few points still fit it, so the
+    caller falls back to :func:`fit_plane`. Hot (every tracked frame): a dozen array
+    operations."""
     p = np.asarray(points, dtype=np.float64)
+    need = max(min_share * len(p), 3)
     if len(p) < 3:
         return None
-    r = p @ previous.normal - previous.offset
-    inl = np.abs(r) < 2.0 * inlier_m
-    if np.count_nonzero(inl) < max(min_share * len(p), 3):
+    near = np.abs(p @ previous.normal - previous.offset) < 2.0 * inlier_m
+    if np.count_nonzero(near) < need:
         return None
-    normal, offset = _weighted_plane(p[inl], np.ones(int(np.count_nonzero(inl))))
+    normal, offset = _plane_through(p[near])
     if normal[2] < 0:
         normal, offset = -normal, -offset
     r = p @ normal - offset
-    inl = np.abs(r) < inlier_m
-    if np.count_nonzero(inl) < max(min_share * len(p), 3):
+    r = r[np.abs(r) < inlier_m]
+    if len(r) < need:
         return None
-    rms = float(np.sqrt(np.mean(r[inl] ** 2)))
-    return Plane(normal=normal, offset=offset, rms=rms, inliers=int(np.count_nonzero(inl)))
+    return Plane(normal=normal, offset=offset, rms=math.sqrt(float(r @ r) / len(r)), inliers=len(r))
+
+
+def _plane_through(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through points ``(N, 3)``: unit normal and offset (cv2's
+    covariance and 3x3 eigen solver, a fraction of numpy's call overhead)."""
+    import cv2
+
+    cov, centre = cv2.calcCovarMatrix(p, None, cv2.COVAR_NORMAL | cv2.COVAR_ROWS)
+    normal = cv2.eigen(cov)[2][2]  # eigenvalues descending: the least scatter is last
+    return normal, float(normal @ centre[0])
 
 
 def _weighted_plane(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+    import cv2
+
     centre = (w @ p) / w.sum()
     q = p - centre
-    _, vecs = np.linalg.eigh((q * w[:, None]).T @ q)
-    normal = vecs[:, 0]  # direction of least weighted scatter
+    normal = cv2.eigen((q * w[:, None]).T @ q)[2][2]  # direction of least weighted scatter
     return normal, float(normal @ centre)
