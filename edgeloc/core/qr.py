@@ -96,6 +96,8 @@ def decode_zxing(grey: NDArray[np.uint8]) -> list[Decoded]:
     """zxing-cpp on a grey image: ``[(text, corners TL TR BR BL, modules)]``."""
     import zxingcpp
 
+    if grey.size == 0:  # zxing-cpp raises on an empty image; there is nothing to read
+        return []
     out = []
     for b in zxingcpp.read_barcodes(
         grey,

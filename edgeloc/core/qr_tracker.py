@@ -349,6 +349,8 @@ def textured_box(
     import cv2
 
     h, w = image.shape[:2]
+    if min(h, w) < 3 * TEXTURE_STEP:  # too small to sample: all of it
+        return (0, 0, w, h)
     thumb = cv2.resize(
         image, (w // TEXTURE_STEP, h // TEXTURE_STEP), interpolation=cv2.INTER_NEAREST
     )

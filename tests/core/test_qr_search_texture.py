@@ -108,3 +108,10 @@ def test_off_in_the_bare_tracker_and_while_a_code_is_tracked():
     # tracked now: the periodic full-frame scan for new codes looks at the whole frame
     tracker.update(rgb, "rgb")
     assert tracker.searched and tracker.texture_crops == 1 and tracker.grey is not None
+
+
+@pytest.mark.parametrize("shape", [(0, 0), (5, 640), (480, 7, 3), (11, 11)])
+def test_an_image_too_small_to_sample_is_searched_whole(shape):
+    image = np.zeros(shape, np.uint8)
+    assert qr_tracker.textured_box(image, 24) == (0, 0, shape[1], shape[0])
+    assert qr_tracker.Tracker(texture_contrast=24).update(image, "rgb") == []
