@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from fakes.data import kinect_frame
 from fakes.synthetic_codes import PlacedCode, camera_pose_looking_up, payload_at, render
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edgeloc.core import qr, qr_tracker
 
@@ -115,3 +117,37 @@ def test_an_image_too_small_to_sample_is_searched_whole(shape):
     image = np.zeros(shape, np.uint8)
     assert qr_tracker.textured_box(image, 24) == (0, 0, shape[1], shape[0])
     assert qr_tracker.Tracker(texture_contrast=24).update(image, "rgb") == []
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    h=st.integers(12, 96),
+    w=st.integers(12, 96),
+    seed=st.integers(0, 2**31),
+    contrast=st.integers(1, 200),
+)
+def test_the_box_is_aligned_in_bounds_and_holds_every_textured_sample(h, w, seed, contrast):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    image[rng.random((h, w)) < 0.7] = 128  # mostly flat, some texture
+    step = qr_tracker.TEXTURE_STEP
+    thumb = cv2.resize(image, (w // step, h // step), interpolation=cv2.INTER_NEAREST)
+    grad = cv2.morphologyEx(thumb, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    ys, xs = np.nonzero(grad >= contrast)
+    box = qr_tracker.textured_box(image, contrast)
+    if len(xs) == 0:
+        assert box is None
+        return
+    assert box is not None
+    x0, y0, x1, y1 = box
+    assert 0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h
+    a = qr_tracker.TEXTURE_ALIGN_PX
+    assert x0 % a == 0 and y0 % a == 0
+    assert x1 % a == 0 or x1 == w
+    assert y1 % a == 0 or y1 == h
+    pad = qr_tracker.TEXTURE_PAD_PX
+    # every textured sample, with the padding around it (cut at the frame's edges)
+    assert x0 <= max(xs.min() * step - pad, 0) and y0 <= max(ys.min() * step - pad, 0)
+    assert x1 >= min((xs.max() + 1) * step + pad, w) and y1 >= min((ys.max() + 1) * step + pad, h)
