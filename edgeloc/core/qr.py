@@ -365,10 +365,15 @@ def is_mirrored(grey: NDArray[np.uint8], corners: NDArray[np.float64], modules: 
     ).ravel()
     grid = np.full((n, n), np.nan, dtype=np.float32)
     grid[cells[:, 1], cells[:, 0]] = vals
-    # finder cores are dark, the rings around them light: threshold half-way
-    dark_ref = float(np.mean([grid[3, 3], grid[3, n - 4], grid[n - 4, 3]]))
-    light_ref = float(np.mean([grid[1, 1], grid[1, n - 2], grid[n - 2, 1]]))
-    dark = grid < 0.5 * (dark_ref + light_ref)
+    # Threshold half-way between the timing patterns' dark and light modules: single
+    # modules like the format bits, so blurred as much. (The 3x3 finder cores against
+    # their rings, as before, put it too dark: at 2.6 px a module the blur left isolated
+    # dark format bits above it, and a genuine code read as mirrored, 240 fixes lost on
+    # `edgeloc sim`.)
+    timing = _timing_cells(n)
+    levels = grid[timing[:, 1], timing[:, 0]]
+    on = (timing[:, 0] + timing[:, 1]) % 2 == 0  # dark at even coordinates
+    dark = grid < 0.5 * (float(levels[on].mean()) + float(levels[~on].mean()))
     normal = sum(_format_distance(w) for w in _format_words(dark))
     mirror = sum(_format_distance(w) for w in _format_words(dark.T))
     # BCH(15,5) words are >= 7 bits apart: a clear margin, not a coin toss on blur
@@ -376,12 +381,22 @@ def is_mirrored(grey: NDArray[np.uint8], corners: NDArray[np.float64], modules: 
 
 
 @lru_cache(maxsize=4)
+def _timing_cells(n: int) -> np.ndarray:
+    """Integer (x, y) of the timing patterns: row 6 and column 6 between the finders."""
+    out = np.array(
+        [(j, 6) for j in range(8, n - 8)] + [(6, j) for j in range(8, n - 8)], dtype=np.int64
+    )
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=4)
 def _format_cells(n: int) -> np.ndarray:
-    """Integer (x, y) of the format-information cells (both readings) and references."""
+    """Integer (x, y) of the format-information cells (both readings) and the timing
+    patterns (the threshold)."""
     one = [(i, 8) for i in range(6)] + [(7, 8), (8, 8), (8, 7)] + [(8, j) for j in range(6)]
     two = [(8, j) for j in range(n - 7, n)] + [(i, 8) for i in range(n - 8, n)]
-    refs = [(3, 3), (n - 4, 3), (3, n - 4), (1, 1), (n - 2, 1), (1, n - 2)]
-    cells = {*one, *two, *refs}
+    cells = {*one, *two, *map(tuple, _timing_cells(n).tolist())}
     cells |= {(y, x) for x, y in cells}  # the transposed reading
     out = np.array(sorted(cells), dtype=np.int64)
     out.setflags(write=False)

@@ -1,8 +1,10 @@
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pytest
+from fakes.data import sim_code_crop
 from fakes.synthetic_codes import (
     PlacedCode,
     camera_pose_looking_up,
@@ -159,3 +161,57 @@ def test_tracker_retries_a_lost_crop_with_the_fallback_image():
     dets = tr.update(255 - g)
     assert [d.payload for d in dets] == [p]
     assert len(calls) == 1 and tr.full_frames == 1
+
+
+# --------------------------------------------------------------------------- mirror check
+
+
+def _mirror_verdict(grey: np.ndarray) -> bool:
+    ((_, corners, modules),) = qr.decode_zxing(grey)
+    r = qr.refine_corners(grey, corners, modules)
+    assert r.ok
+    return qr.is_mirrored(grey, r.corners, modules)
+
+
+def test_a_blurred_genuine_code_is_not_judged_mirrored_and_its_mirror_image_is():
+    """The simulator frame that cost a passage's 240 fixes: at 2.6 px a module and moving,
+    the isolated dark format bits blur above a threshold taken from the 3x3 finder cores.
+    Taken from the single-module timing patterns, the threshold reads them right."""
+    grey = sim_code_crop()
+    assert not _mirror_verdict(grey)
+    assert _mirror_verdict(np.ascontiguousarray(grey.T))  # the same print, mirrored
+
+
+@dataclass(frozen=True)
+class _MirroredPrint(PlacedCode):
+    @property
+    def modules(self) -> np.ndarray:
+        return qr_modules(self.payload).T
+
+
+def test_the_mirror_check_on_rendered_codes_at_1_2_to_3_4_m():
+    """Genuine and mirrored prints of one payload, turned and tilted: no genuine code
+    judged mirrored, and at least 0.85 of the mirrored ones caught (16 of 17 here; with the
+    finder-core threshold 13 of 17)."""
+    p = payload_at(1.5, -2.0, yaw_deg=27)
+    said = {"genuine": [0, 0], "mirrored": [0, 0]}
+    for seed in range(24):
+        rng = np.random.default_rng(seed)
+        t = camera_pose_looking_up(
+            rng.uniform(1.2, 3.4),
+            yaw=rng.uniform(-math.pi, math.pi),
+            tilt=math.radians(rng.uniform(0, 20)),
+            tilt_axis=rng.uniform(0, 6),
+            offset_xy=(rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3)),
+        )
+        for kind, code in (("genuine", PlacedCode(p, t)), ("mirrored", _MirroredPrint(p, t))):
+            grey = cv2.cvtColor(render([code], seed=seed).rgb, cv2.COLOR_RGB2GRAY)
+            raw = qr.decode_zxing(grey)
+            if not raw:
+                continue
+            ((_, corners, modules),) = raw
+            r = qr.refine_corners(grey, corners, modules)
+            said[kind][0] += 1
+            said[kind][1] += qr.is_mirrored(grey, r.corners if r.ok else corners, modules)
+    assert said["genuine"][0] >= 15 and said["genuine"][1] == 0
+    assert said["mirrored"][0] >= 15 and said["mirrored"][1] >= 0.85 * said["mirrored"][0]

@@ -1,7 +1,8 @@
 """The real recorded data the test suite uses, all of it inside the repository.
 
-``tests/data/`` holds three real Kinect v1 frames and the Freiburg 079 CARMEN log; see
-``tests/data/README.md`` for where they come from. Nothing here reads outside ``tests/data``.
+``tests/data/`` holds three real Kinect v1 frames and the Freiburg 079 CARMEN log, and a
+few outputs of our own kept as references; see ``tests/data/README.md`` for where they come
+from. Nothing here reads outside ``tests/data``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,14 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 KINECT = DATA / "kinect"
 FREIBURG_LOG: Path = DATA / "carmen" / "freiburg-079-corrected.log.gz"
 KINECT_FRAMES = ("ceiling", "block1", "block2")
+SIM_CODE_CROP: Path = DATA / "sim" / "code_2p6px_moving.npz"
+
+
+def sim_code_crop() -> np.ndarray:
+    """The simulator crop of a genuine code the old mirror check judged mirrored (grey
+    uint8, 132 x 132; tests/data/README.md), as a fresh writable copy."""
+    with np.load(SIM_CODE_CROP, allow_pickle=False) as z:
+        return np.array(z["grey"])
 
 
 @cache
