@@ -10,6 +10,7 @@ from fakes.synthetic_codes import (
     camera_pose_looking_up,
     kinect_frame,
     payload_at,
+    random_pose_looking_up,
     render,
     three_code_frame,
 )
@@ -196,14 +197,7 @@ def test_the_mirror_check_on_rendered_codes_at_1_2_to_3_4_m():
     p = payload_at(1.5, -2.0, yaw_deg=27)
     said = {"genuine": [0, 0], "mirrored": [0, 0]}
     for seed in range(24):
-        rng = np.random.default_rng(seed)
-        t = camera_pose_looking_up(
-            rng.uniform(1.2, 3.4),
-            yaw=rng.uniform(-math.pi, math.pi),
-            tilt=math.radians(rng.uniform(0, 20)),
-            tilt_axis=rng.uniform(0, 6),
-            offset_xy=(rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3)),
-        )
+        t = random_pose_looking_up(np.random.default_rng(seed), (1.2, 3.4), (0.4, 0.3))
         for kind, code in (("genuine", PlacedCode(p, t)), ("mirrored", _MirroredPrint(p, t))):
             grey = cv2.cvtColor(render([code], seed=seed).rgb, cv2.COLOR_RGB2GRAY)
             raw = qr.decode_zxing(grey)

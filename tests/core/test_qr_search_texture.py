@@ -2,12 +2,10 @@
 the frame's texture is decoded, and a bare frame not at all. It must never cut a readable
 code, on a plain ceiling or on the real one."""
 
-import math
-
 import numpy as np
 import pytest
 from fakes.data import kinect_frame
-from fakes.synthetic_codes import PlacedCode, camera_pose_looking_up, payload_at, render
+from fakes.synthetic_codes import PlacedCode, payload_at, random_pose_looking_up, render
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,14 +16,7 @@ PLAIN = np.full((480, 640, 3), 150, np.uint8)  # a painted ceiling: no texture a
 
 
 def _frame(seed: int, background: np.ndarray | None, **kw) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    t = camera_pose_looking_up(
-        rng.uniform(1.2, 3.2),
-        yaw=rng.uniform(-math.pi, math.pi),
-        tilt=math.radians(rng.uniform(0, 20)),
-        tilt_axis=rng.uniform(0, 6),
-        offset_xy=(rng.uniform(-0.5, 0.5), rng.uniform(-0.35, 0.35)),
-    )
+    t = random_pose_looking_up(np.random.default_rng(seed), (1.2, 3.2), (0.5, 0.35))
     f = render([PlacedCode(PAYLOAD, t)], background=background, seed=seed, **kw)
     return f.rgb, f.corners[0]
 

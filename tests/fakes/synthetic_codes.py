@@ -73,6 +73,24 @@ def camera_pose_looking_up(
     return se3(r, (offset_xy[0], offset_xy[1], distance))
 
 
+def random_pose_looking_up(
+    rng: np.random.Generator,
+    distance: tuple[float, float],
+    offset: tuple[float, float],
+    max_tilt_deg: float = 20.0,
+) -> np.ndarray:
+    """A ``T_camera_landmark`` drawn from ``rng``: distance in ``distance`` (m), any turn,
+    tilted up to ``max_tilt_deg`` about a random in-plane axis, offset up to ``offset``
+    (m, camera x / y) either way."""
+    return camera_pose_looking_up(
+        rng.uniform(*distance),
+        yaw=rng.uniform(-math.pi, math.pi),
+        tilt=math.radians(rng.uniform(0, max_tilt_deg)),
+        tilt_axis=rng.uniform(0, 6),
+        offset_xy=(rng.uniform(-offset[0], offset[0]), rng.uniform(-offset[1], offset[1])),
+    )
+
+
 def _texture(modules: np.ndarray) -> np.ndarray:
     grid = np.pad(modules, QUIET)
     return np.kron(np.where(grid, 0.0, 1.0), np.ones((TEXTURE_PX_PER_MODULE,) * 2)).astype(
