@@ -77,10 +77,12 @@ class Rig:
         self.view = LiveView(self.settings, self.grid, self.loop.pose_requests, state_dir=tmp_path)
         self.loop.observers.append(self.view)
         self.port = self.view.port
+        self.poses: dict[float, list[float]] = {}  # every tick's pose, by its loop time
 
     def tick(self, n: int = 1, pause_s: float = 0.0) -> None:
         for _ in range(n):
             self.loop.tick()
+            self.poses[self.loop.record["t"]] = list(self.loop.record["pose"])
             self.loop.rate.wait()
             if pause_s:
                 time.sleep(pause_s)
@@ -173,7 +175,11 @@ def test_page_map_and_stream_on_loopback(rig):
         elapsed = time.monotonic() - t0
         state = client.message("state")
         assert state["t"] <= r.loop.record["t"] and state["status"]
-        assert state["pose"] == pytest.approx(r.loop.record["pose"], abs=0.05)
+        # the pose of the tick it was taken at (on a loaded host that may be several ticks
+        # back, and the robot drives 1 cm a tick)
+        at = min(r.poses, key=lambda t: abs(t - state["t"]))  # the record rounds its time
+        assert at == pytest.approx(state["t"], abs=1e-3)
+        assert state["pose"] == pytest.approx(r.poses[at], abs=1e-3)
         cloud = np.frombuffer(base64.b64decode(state["particles"]["xy"]), "<f4").reshape(-1, 2)
         assert state["particles"]["n"] == 200 and cloud.shape == (200, 2)
         assert np.abs(cloud - state["pose"][:2]).max() < 0.5
