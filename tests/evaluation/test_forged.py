@@ -74,6 +74,14 @@ HZ = 15.0
 KEY = b"test-site-key-0123456789"
 
 
+def steady():
+    """The defaults with ``[loop] camera_budget = 1.0``. The loop drops camera work by
+    measured time, so on a busy host two runs of one case could process different frames;
+    the comparisons here (the registry run's decisions equal to the baseline's) need the
+    same ones. (One failed in CI on a slow host with the defaults.)"""
+    return merge([Layer("test", {"loop": {"camera_budget": 1.0}})])
+
+
 @pytest.fixture(scope="module")
 def world():
     return parse_world(tomllib.loads(WORLD))
@@ -81,7 +89,7 @@ def world():
 
 @pytest.fixture(scope="module")
 def baseline(world):
-    return forged.run_case(defaults(), forged.Setup(world), seed=SEED, camera_hz=HZ)
+    return forged.run_case(steady(), forged.Setup(world), seed=SEED, camera_hz=HZ)
 
 
 def case(name: str) -> forged.Case:
@@ -97,7 +105,7 @@ def run(name, world, baseline, *, candidate=False, cfg=None) -> forged.Row:
 
 def run_trace(c, setup, baseline, *, candidate=False, cfg=None) -> forged.Trace:
     return forged.run_case(
-        cfg or defaults(),
+        cfg or steady(),
         setup,
         seed=SEED,
         camera_hz=HZ,
@@ -242,7 +250,7 @@ def test_command_refuses_unknown_cases_and_landmarks(capsys):
 def registry_cfg(world, tmp_path_factory):
     path = tmp_path_factory.mktemp("registry") / "site.csv"
     assert forged.write_world_registry(world, str(path)) == 2
-    return forged.with_registry(defaults(), str(path))
+    return forged.with_registry(steady(), str(path))
 
 
 @pytest.fixture(scope="module")
