@@ -365,14 +365,19 @@ def test_router_absent_then_appearing_never_delays_a_tick():
     node = Ros2Node(settings(port), GRID, PoseRequests())
     assert time.perf_counter() - t0 < 0.1  # the session opens on the node's thread
     with running(node):
-        worst, t = 0.0, 0.0
+        took, t = [], 0.0
         for _ in range(40):
             t += 0.1
             start = time.perf_counter()
             node.observe(tick(t))
-            worst = max(worst, time.perf_counter() - start)
+            took.append(time.perf_counter() - start)
             time.sleep(0.02)
-        assert worst < 0.005, f"observe took {worst * 1000:.1f} ms without a router"
+        # Waiting for the router would take Zenoh's connect retries, a second or more. The
+        # median is the call's own cost; the worst is wall time, so a loaded host can
+        # preempt one call for a few ms (6.2 ms seen in CI): bounded at 100 ms.
+        took.sort()
+        assert took[len(took) // 2] < 0.005, f"observe took {took[20] * 1000:.1f} ms (median)"
+        assert took[-1] < 0.1, f"observe took {took[-1] * 1000:.1f} ms without a router"
         assert node.failure is None
         with router(port), peer(port) as graph:
             collector = Collector(graph)
