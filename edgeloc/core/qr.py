@@ -478,11 +478,14 @@ def _format_distance(word: int) -> int:
 
 
 @lru_cache(maxsize=4)
-def _fit_model(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+def _fit_model(
+    n: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
     """The edge model in normalised module coordinates (centre 0, half-width 1), laid out
     for :func:`_fit_correction`: points and normals as homogeneous rows (N, 3), the
     coefficients of each point's constraint row (N, 3: vertical, horizontal, -target),
-    whether it is on a vertical edge, and the normalisation's scale."""
+    whether it is on a vertical edge, the normalisation's scale, and the normalisation
+    as homographies (module coordinates → normalised ones, and back)."""
     pts0, normals, axis, value, _ = edge_model(n)
     s, c = 2.0 / n, 0.5 * n
     p3 = np.column_stack([(pts0 - c) * s, np.ones(len(pts0))])
@@ -490,20 +493,11 @@ def _fit_model(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
     target = (value - c) * s
     vert = axis == 0
     coef = np.column_stack([vert, ~vert, -target]).astype(np.float64)
-    for arr in (p3, n3, coef, vert):
-        arr.setflags(write=False)
-    return p3, n3, coef, vert, s
-
-
-@lru_cache(maxsize=4)
-def _normalisation(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Module coordinates → normalised ones (centre 0, half-width 1), and back."""
-    s, c = 2.0 / n, 0.5 * n
     fwd = np.array([[s, 0.0, -s * c], [0.0, s, -s * c], [0.0, 0.0, 1.0]])
     back = np.array([[1.0 / s, 0.0, c], [0.0, 1.0 / s, c], [0.0, 0.0, 1.0]])
-    fwd.setflags(write=False)
-    back.setflags(write=False)
-    return fwd, back
+    for arr in (p3, n3, coef, vert, fwd, back):
+        arr.setflags(write=False)
+    return p3, n3, coef, vert, s, fwd, back
 
 
 def _fit_correction(
@@ -519,7 +513,9 @@ def _fit_correction(
     Returns C⁻¹ (so that ``h @ C⁻¹`` is the refined module → pixel homography) and the
     RMS inlier residual in modules.
     """
-    p3, n3, coef_all, vert_all, s = _fit_model(n)
+    import cv2
+
+    p3, n3, coef_all, vert_all, s, fwd, back = _fit_model(n)
     p = (p3 + offset[:, None] * n3)[good]  # found points, normalised (x, y, 1)
     coef = coef_all[good]
     vert = vert_all[good]
@@ -544,20 +540,11 @@ def _fit_correction(
     n_inl = int(np.count_nonzero(inl))
     if n_inl < 20:
         return None
-    ok, g_inv = cv2_invert(g)
+    ok, g_inv = cv2.invert(g)  # 3x3: a fraction of numpy's call overhead
     if not ok:
         return None
-    fwd, back = _normalisation(n)
     r = resid[inl]
     return back @ g_inv @ fwd, math.sqrt(float(r @ r) / n_inl) / s
-
-
-def cv2_invert(m: np.ndarray) -> tuple[bool, np.ndarray]:
-    """A 3x3 inverse (cv2's, a fraction of numpy's call overhead); ok False if singular."""
-    import cv2
-
-    ok, inv = cv2.invert(m)
-    return bool(ok), inv
 
 
 # --------------------------------------------------------------------------- detect

@@ -36,8 +36,7 @@ MAX_GRID_ERRORS = 4
 _NEVER = 1 << 30  # frames since a full-frame scan, before the first one
 MIN_GRID_COMPARED = 0.6
 # The textured search (``texture_contrast``): sample step, box padding and alignment, and
-# the box area
-# beyond which the full frame is decoded instead (cropping would save little).
+# the box area beyond which the full frame is decoded instead (cropping would save little).
 TEXTURE_STEP = 4
 TEXTURE_PAD_PX = 32
 TEXTURE_ALIGN_PX = 8  # zxing's local-average binariser works in 8x8 blocks

@@ -78,9 +78,8 @@ class HostLoad:
     every CPU (``/proc/stat``, the ``steal`` column), and the :func:`speed_probe_ms` before
     and after it. A figure taken beside other work reads high; these say whether it was."""
 
-    def __init__(self, probe: bool = True) -> None:
-        self._probe = probe
-        self._probe_start = speed_probe_ms() if probe else math.nan
+    def __init__(self) -> None:
+        self._probe_start = speed_probe_ms()
         self._start = self._cpu_jiffies()
         self.start_load = self._load()
 
@@ -110,7 +109,7 @@ class HostLoad:
         steal = math.nan
         if self._start is not None and end is not None and end[0] > self._start[0]:
             steal = 100.0 * (end[1] - self._start[1]) / (end[0] - self._start[0])
-        probe = 0.5 * (self._probe_start + speed_probe_ms()) if self._probe else math.nan
+        probe = 0.5 * (self._probe_start + speed_probe_ms())
         return {
             "load_1m": load,
             "load_1m_start": self.start_load,
@@ -380,14 +379,11 @@ SEARCH_CHOICES: dict[str, dict[str, int | bool]] = {
         "light_fallback_every": 6,
         "search_still_diff": 24,
     },
-    **{
-        f"brightened + threshold every 6th, textured box (contrast {c})": {
-            **_BEFORE,
-            "light_gain_retry": True,
-            "light_fallback_every": 6,
-            "search_texture": c,
-        }
-        for c in (48,)
+    "brightened + threshold every 6th, textured box (contrast 48)": {
+        **_BEFORE,
+        "light_gain_retry": True,
+        "light_fallback_every": 6,
+        "search_texture": 48,
     },
 }
 
