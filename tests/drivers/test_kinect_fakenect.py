@@ -159,7 +159,11 @@ def test_real_kinect_frames_through_thread_capture(shim, tmp_path):
     real = fakenect.real_frames()
     assert len(real) == 3
     frames = [(f.rgb, f.depth) for f in real]
-    recording = write_recording(tmp_path / "rec", frames, tilt=RawTilt(0, 819, 0, 0, 0))
+    # 5 frames a second, not 30: playback is real time, and on a loaded host the capture
+    # thread missed one at 30 (seen once in a fresh-clone `make test`)
+    recording = write_recording(
+        tmp_path / "rec", frames, tilt=RawTilt(0, 819, 0, 0, 0), rate_hz=5.0
+    )
     settings = {
         "depth_format": "11bit",
         "register": False,
