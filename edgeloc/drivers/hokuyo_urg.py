@@ -43,7 +43,7 @@ STALL_REPEATS = 3  # the same timestamp this often = the sensor stalled (hokuyo_
 INFO_REPLY_BYTES = 320  # the longest start-up reply (II with its SCSP/SBPS texts is ~250)
 SCAN_REPLY_BYTES = 2200  # a full MD scan message (2140 bytes) still on its way
 PROBE_ATTEMPTS = 2  # QT tries at each other RS-232 rate (the first may meet line junk)
-SCAN_PERIOD_S = 0.1  # 600 rpm
+SCAN_PERIOD_S = codec.SCAN_PERIOD_S
 
 
 @section("hokuyo", "Hokuyo URG-04LX laser (SCIP 2.0; USB CDC-ACM or RS-232)")

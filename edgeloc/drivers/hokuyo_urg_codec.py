@@ -31,6 +31,7 @@ LAST_MEASURABLE_STEP = 725  #: AMAX
 MAX_STEP = 768
 MIN_VALID_MM = 20  #: DMIN: values below are error codes, not distances
 MAX_RANGE_MM = 5600  #: DMAX
+SCAN_PERIOD_S = 0.1  #: one turn of the mirror at 600 rpm
 TIMESTAMP_MODULUS = 1 << 24  #: the device clock is 24-bit milliseconds
 DATA_LINE_CHARS = 64
 #: SS bit rates of the RS-232 port (SPEC p16; 38400 not on every model), power-up rate first
@@ -151,6 +152,17 @@ class Scan:
     def stamp(self) -> float:
         """Host time the sensor began sending the scan (same meaning as the SICK's)."""
         return self.host_time
+
+    @property
+    def measured_at(self) -> float:
+        """Host time of the middle step (the scan's mean beam time): step 0's time via the
+        TM offset when synchronised, else the sending time less the steps after it (the
+        URG sends a scan once its last step is measured)."""
+        step_s = SCAN_PERIOD_S / self.steps_per_turn
+        middle = (self.first_step + self.last_step) / 2.0
+        if math.isfinite(self.sensor_time):
+            return self.sensor_time + middle * step_s
+        return self.host_time - (self.last_step - middle) * step_s
 
 
 Message = Reply | Scan

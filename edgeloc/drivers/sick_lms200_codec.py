@@ -30,6 +30,7 @@ DEVICE = "sick"
 
 MAX_LENGTH = 1446  # L of a 721-value scan (1452-byte frame), the largest telegram
 MAX_FRAME = MAX_LENGTH + 6
+MIRROR_HZ = 75.0  # the rotating mirror: one turn per 13.3 ms; finer steps interlace turns
 
 # reply codes
 POWER_ON = 0x90
@@ -199,6 +200,17 @@ class Scan:
     @property
     def resolution_deg(self) -> float:
         return _variant_for_count(self.count)[1]
+
+    @property
+    def measured_at(self) -> float:
+        """Host time of the scan's mean beam time: ``stamp`` less the time from it to the end
+        of the sweep. At 0.5° (0.25°) the LMS measures over 2 (4) mirror turns, interlaced,
+        and sends once the last one ends."""
+        turns = round(1.0 / self.resolution_deg)
+        sweep = self.angle_deg / 360.0
+        last_beam = (turns - 1) + sweep
+        mean_beam = (turns - 1) / 2.0 + sweep / 2.0
+        return self.stamp - (last_beam - mean_beam) / MIRROR_HZ
 
     @property
     def ok(self) -> bool:

@@ -126,7 +126,7 @@ class BagLaser:
         scan = RangeScan(
             ranges, angle_min, r.angle_increment, r.range_max, (m.x, m.y, m.yaw), r.range_min
         )
-        return ScanSample(self.clock.seconds(r.stamp_ns), self.name, scan)
+        return ScanSample(self.clock.seconds(r.measured_ns), self.name, scan)
 
     def link_counters(self) -> dict[str, int]:
         return {"scans": self.scans}

@@ -96,11 +96,19 @@ class SimLaser:
         self._range_max = float(spec.range_max)
         x, y, yaw = (float(v) for v in scenario.mount_of(device))
         self._mount = (x, y, yaw)
+        self._mean_beam_s = float(spec.beam_times.mean())  # the stamp is the first beam's
         self.scans = 0
 
     def poll(self) -> list[ScanSample]:
         out = [
-            scan_sample(s.stamp, self.name, s.ranges, self._layout, self._range_max, self._mount)
+            scan_sample(
+                s.stamp + self._mean_beam_s,
+                self.name,
+                s.ranges,
+                self._layout,
+                self._range_max,
+                self._mount,
+            )
             for s in self.scenario.poll_scans(self.name)
         ]
         self.scans += len(out)

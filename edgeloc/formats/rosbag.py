@@ -346,6 +346,14 @@ class LaserRecord:
     angle_increment: float
     range_min: float
     range_max: float
+    time_increment: float = 0.0  # s between beams; the stamp is the first beam's (ROS)
+
+    @property
+    def measured_ns(self) -> int:
+        """When the scan was measured: its mean beam time (the stamp itself when the
+        message gives no beam timing, as edgeloc's own recordings, stamped so)."""
+        sweep = self.time_increment * max(len(self.ranges) - 1, 0)
+        return self.stamp_ns + round(0.5e9 * sweep) if math.isfinite(sweep) else self.stamp_ns
 
 
 @dataclass(frozen=True)
@@ -430,6 +438,7 @@ def laser_record(
         increment,
         range_min,
         range_max,
+        float(message.time_increment),
     )
 
 

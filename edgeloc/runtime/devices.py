@@ -44,7 +44,12 @@ class LaserAdapter:
     def poll(self) -> list[ScanSample]:
         return [
             scan_sample(
-                s.stamp, self.name, s.ranges, beam_layout(s.angles), self.range_max, self.mount
+                s.measured_at,
+                self.name,
+                s.ranges,
+                beam_layout(s.angles),
+                self.range_max,
+                self.mount,
             )
             for s in self.driver.poll()
         ]

@@ -25,7 +25,9 @@ class OdomSample:
 
 @dataclass(frozen=True)
 class ScanSample:
-    """One laser scan, ready for AMCL (ranges in metres, NaN = no return, mount set)."""
+    """One laser scan, ready for AMCL (ranges in metres, NaN = no return, mount set).
+    ``t`` is when it was measured: its mean beam time, on the loop's clock (the localizer
+    matches it at the odometry of that moment)."""
 
     t: float
     device: str

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -99,6 +100,16 @@ def test_gd_vector() -> None:
     assert scan.codes.tolist() == [-1, -1]
     assert scan.angle_min == 0.0
     assert scan.angle_increment == pytest.approx(2 * math.pi / 1024)
+
+
+def test_a_scan_was_measured_at_its_middle_step() -> None:
+    _, scan = decode(GD)  # steps 384-385: the middle at 384.5 steps after step 0
+    step = 0.1 / 1024  # 600 rpm
+    synced = dataclasses.replace(scan, host_time=20.0, sensor_time=19.9)
+    assert synced.measured_at == pytest.approx(19.9 + 384.5 * step, abs=1e-12)
+    # without the TM offset: the sending time less the half step after the middle
+    unsynced = dataclasses.replace(scan, host_time=20.0)
+    assert unsynced.measured_at == pytest.approx(20.0 - 0.5 * step, abs=1e-12)
 
 
 def test_gs_vector() -> None:

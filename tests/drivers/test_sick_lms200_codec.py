@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -128,6 +130,19 @@ def test_scan_encode_decode_round_trip_with_indices_and_invalid_codes() -> None:
     assert r[0] == pytest.approx(10.0) and r[3] == pytest.approx(81.82) and r[5] == 25.0
     assert np.isnan(r[1]) and np.isnan(r[2]) and np.isnan(r[4])
     np.testing.assert_allclose(scan.angles[[0, -1]], np.radians([-50.0, 50.0]), atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("angle", "res", "before_ms"),
+    # the mean beam time before the end of the sweep (the LMS sends when it ends): the
+    # mirror turns at 75 Hz, 0.5 deg interlaces 2 turns, 0.25 deg 4
+    [(180, 1.0, 3.333), (180, 0.5, 10.0), (100, 1.0, 1.852), (100, 0.25, 21.852)],
+)
+def test_a_scan_was_measured_before_it_was_sent(angle: int, res: float, before_ms: float) -> None:
+    raw = np.full(codec.value_count(angle, res), 1000, np.uint16)
+    _, scan = decode(codec.encode_scan(raw, units_mm=True))
+    sent = replace(scan, stamp=50.0)
+    assert (sent.stamp - sent.measured_at) * 1e3 == pytest.approx(before_ms, abs=1e-3)
 
 
 @pytest.mark.parametrize(

@@ -224,3 +224,19 @@ def test_an_upside_down_laser_is_turned_round():
     np.testing.assert_array_equal(sample.scan.ranges, [3.0, 2.0, 1.0])
     # beam i of the flipped laser points where beam n-1-i pointed, mirrored: -0.1 + 0.1 i
     np.testing.assert_allclose(sample.scan.angles(), [-0.1, 0.0, 0.1])
+
+
+def test_a_scan_with_beam_timing_is_matched_at_its_mean_beam_time():
+    # ROS stamps a LaserScan at its first beam; 681 beams 97.66 us apart (a URG) were
+    # measured on average 33.2 ms later. Without beam timing (edgeloc's own bags) the stamp
+    # is the measurement time.
+    ranges = np.full(681, 2.0)
+    timed = rosbag.LaserRecord(0, 5_000_000_000, "/scan", "laser", ranges, -2.0, 0.006,
+                               0.02, 4.0, 0.1 / 1024)  # fmt: skip
+    untimed = rosbag.LaserRecord(0, 5_000_000_000, "/scan", "laser", ranges, -2.0, 0.006,
+                                 0.02, 4.0)  # fmt: skip
+    clock = bd.BagClock(1_000_000_000)
+    (a,) = bd.BagLaser("l", [timed], bd.Mount(0.0, 0.0, 0.0), clock).poll()
+    (b,) = bd.BagLaser("l", [untimed], bd.Mount(0.0, 0.0, 0.0), clock).poll()
+    assert a.t == pytest.approx(4.0 + 340 * 0.1 / 1024, abs=1e-9)
+    assert b.t == pytest.approx(4.0, abs=1e-12)

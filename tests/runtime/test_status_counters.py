@@ -33,7 +33,7 @@ class CountingDriver:
         self.counters.frames += 1
         self.counters.checksum_errors += 1
         angles = np.linspace(-0.5, 0.5, 3)
-        return [SimpleNamespace(stamp=1.0, ranges=[1.0, np.nan, 2.0], angles=angles)]
+        return [SimpleNamespace(measured_at=1.0, ranges=[1.0, np.nan, 2.0], angles=angles)]
 
     def close(self):
         self.closed = True
