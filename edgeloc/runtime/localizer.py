@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -25,6 +26,7 @@ from edgeloc.core.odom_calibration import (
     OdometryCalibrator,
     OdometryErrors,
 )
+from edgeloc.core.odom_history import OdometryHistory
 from edgeloc.core.sensor_model import RangeScan
 from edgeloc.runtime.messages import OdomSample, ScanSample
 from edgeloc.runtime.settings.odometry_check import OdometryCheckSettings
@@ -55,6 +57,15 @@ class FusionPolicy(Protocol):
     def apply(self, amcl: Amcl, fix: Any, t: float, odom: np.ndarray, scans: list[Any]) -> str: ...
 
     def counters(self) -> dict[str, int]: ...
+
+
+def _mounted_at(scan: RangeScan, moved: np.ndarray) -> RangeScan:
+    """``scan`` with its mount moved by ``moved``: the base when the scan was measured, in
+    ``base_link`` at the time the scan is used."""
+    if not moved.any():
+        return scan
+    x, y, yaw = se2_compose(moved, scan.mount).tolist()
+    return replace(scan, mount=(x, y, yaw))
 
 
 class OdometryGuard:
@@ -144,10 +155,12 @@ class LocalizationStack:
         self.lost_sigma_m = lost_sigma_m
         self.odom: np.ndarray | None = None
         self.odom_t: float | None = None
+        self.history = OdometryHistory()  # guarded, corrected poses: scans and frames' odometry
         self.carried: np.ndarray | None = None  # the odometry carried on while reports are late
         self.late_odometry = 0  # scan updates matched at carried-on odometry
         self.last_scans: list[Any] = []
         self.last_scans_t: float | None = None
+        self._newest: dict[str, ScanSample] = {}  # each laser's newest scan, for the fusion
         self.updates = 0
         self.predictions = 0  # odometry-only steps while no scan came
         self.poor_fits = 0  # updates whose laser fit fell below POOR_FIT_SHARE of the average
@@ -188,6 +201,7 @@ class LocalizationStack:
             self.amcl.move_to(pose)
         self.odom = pose
         self.odom_t = sample.t
+        self.history.add(sample.t, pose)
         # A late report (a reconnected base's catch-up) replaces the carried-on pose: AMCL
         # then moves by the difference, so the motion is neither lost nor counted twice.
         self.carried = None
@@ -202,18 +216,37 @@ class LocalizationStack:
             return False
         if self._scans_overdue(t):
             self.amcl.request_update()  # back after a silence: correct at once
-        self.last_scans = [s.scan for s in scans]
+        # Matched where the base was when the newest scan was measured; an older scan of the
+        # other laser is seen from where the base was at its own time (its mount moved by
+        # the odometry between the two). Docs: docs/localization.md §Scan time.
+        measured = max(s.t for s in scans)
         self.last_scans_t = t
-        odom = self.odom
-        if self.odom_t is not None and t - self.odom_t > ODOMETRY_LATE_S:
-            odom = self.carried = self.odometry_guard.carried_on(self.odom, t - self.odom_t)
+        self._newest.update((s.device, s) for s in scans)
+        if self.odom_t is not None and measured - self.odom_t > ODOMETRY_LATE_S:
+            odom = self.carried = self.odometry_guard.carried_on(self.odom, measured - self.odom_t)
             self.late_odometry += 1
+            self.last_scans = [s.scan for s in scans]
+        else:
+            odom = self._odom_at(measured)
+            self.last_scans = [self._seen_from(odom, s) for s in scans]
         ran = self.amcl.update(odom, self.last_scans)
         self.updates += int(ran)
         if ran:
             self._judge_fit(self.amcl.last_fit)
             self._teach_calibration()
         return ran
+
+    def _odom_at(self, t: float) -> np.ndarray:
+        """The odometry pose at time ``t`` (a scan's or a frame's): looked up in the history,
+        the newest after it."""
+        assert self.odom is not None
+        pose = self.history.at(t)
+        return self.odom if pose is None else pose
+
+    def _seen_from(self, odom: np.ndarray, sample: ScanSample) -> RangeScan:
+        """``sample``'s scan with its mount where the laser was at the scan's time, in
+        ``base_link`` at odometry pose ``odom``."""
+        return _mounted_at(sample.scan, pose_between(odom, self._odom_at(sample.t)))
 
     def _teach_calibration(self) -> None:
         """The filter's estimate after a correction is the calibration's reference."""
@@ -235,9 +268,16 @@ class LocalizationStack:
         fix = getattr(result, "fix", None)
         if fix is None or self.fusion is None or self.odom is None:
             return None
-        fresh = self.last_scans_t is not None and t - self.last_scans_t <= SCAN_MAX_AGE_S
-        scans = self.last_scans if fresh else []
-        decision = self.fusion.apply(self.amcl, fix, t, self._odom_now, scans)
+        # at the odometry of the frame's time: a fix is where the robot was then
+        odom = self._odom_now if self.carried is not None else self._odom_at(t)
+        # The laser test sees every laser's newest scan (one alone may not tell a pose 30 cm
+        # along the robot's path from the right one), each from where the base was then.
+        scans = [
+            self._seen_from(odom, s)
+            for s in self._newest.values()
+            if abs(t - s.t) <= SCAN_MAX_AGE_S
+        ]
+        decision = self.fusion.apply(self.amcl, fix, t, odom, scans)
         if decision in ("fuse", "reset", "confirm", "weigh", "inject"):
             self._teach_calibration()
         return decision

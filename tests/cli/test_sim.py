@@ -42,7 +42,9 @@ def test_sim_off_policy_runs_without_camera(tmp_path, capsys):
 def test_sim_global_start_in_a_symmetric_room_localizes_at_the_first_code(tmp_path):
     # A plain rectangle: the lasers alone cannot tell the robot from its 180° twin (seed 1
     # takes the twin and drives to the mirrored stop 0); the code over stop 0, seen on the
-    # way to stop 1, can: three frames that agree, and the lasers fit as well there.
+    # way there, can: three frames that agree, and the lasers fit as well there.
+    import filterpy.kalman  # noqa: F401  imported already, so no fix waits for it
+
     world = tmp_path / "small.toml"
     world.write_text(SMALL_WORLD)
 
@@ -56,9 +58,8 @@ def test_sim_global_start_in_a_symmetric_room_localizes_at_the_first_code(tmp_pa
     assert alone["options"]["global_start"] is True
     assert min(s["error_m"] for s in alone["stops"]) > 2.5  # the twin, for good
     with_code = run()
-    errors = [s["error_m"] for s in with_code["stops"]]
-    assert errors[0] > 2.5  # no code seen before the first stop
-    assert max(errors[1:]) < 0.1  # from the first code on
+    assert "defer" not in with_code["loop"]["decisions"]
+    assert max(s["error_m"] for s in with_code["stops"]) < 0.1  # the code put it right
     assert with_code["loop"]["decisions"]["reset"] == 1
 
 
