@@ -81,7 +81,8 @@ class ConsistencySamples:
 
 def summarise(samples: ConsistencySamples) -> dict[str, Any]:
     """Shares of ticks in band (3-D, along, across), how often the filter is overconfident
-    (NEES above the band) and the median NEES; JSON-ready."""
+    (NEES above the band), the median NEES and the position error over the ticks (mean,
+    max); JSON-ready."""
     n = len(samples.truth)
     if n == 0:
         return {"ticks": 0}
@@ -101,6 +102,9 @@ def summarise(samples: ConsistencySamples) -> dict[str, Any]:
         "median_nees": round(float(np.median(full)), 3),
         "median_nees_along": round(float(np.median(along)), 3),
         "median_nees_across": round(float(np.median(across)), 3),
+        # the position error at every sampled tick, driving included (the stops are still)
+        "track_mean_m": round(float(np.hypot(e[:, 0], e[:, 1]).mean()), 4),
+        "track_max_m": round(float(np.hypot(e[:, 0], e[:, 1]).max()), 4),
     }
 
 
@@ -114,10 +118,10 @@ def merge(summaries: list[dict[str, Any]]) -> dict[str, Any]:
     for k in runs[0]:
         if k == "ticks":
             continue
-        if k.startswith("median"):
-            out[k] = max(s[k] for s in runs)
+        if k.startswith("median") or k.endswith("_max_m"):
+            out[k] = max(s.get(k, math.nan) for s in runs)
         else:
-            out[k] = round(sum(s[k] * s["ticks"] for s in runs) / ticks, 4)
+            out[k] = round(sum(s.get(k, math.nan) * s["ticks"] for s in runs) / ticks, 4)
     out["worst_in_band"] = min(s["in_band"] for s in runs)
     return out
 

@@ -185,7 +185,8 @@ def table(result: dict[str, Any]) -> str:
     nees = result.get("consistency", {})
     head = (
         f"{'condition':<19} {'mean':>6} {'sd':>6} {'max':>6} {'n':>4}   "
-        f"{'worst seed mean':>15} {'nees ok':>7} {'over':>5} {'along':>6} {'across':>6}"
+        f"{'worst seed mean':>15} {'nees ok':>7} {'over':>5} {'along':>6} {'across':>6} "
+        f"{'track':>11}"
     )
     head += f"   {'paper mean':>10} {'paper sd':>8} {'paper max':>9}"
     lines = [f"world {world}, {result.get('runs', '?')} seeds from {result.get('seed', 0)}", head]
@@ -200,7 +201,7 @@ def table(result: dict[str, Any]) -> str:
         share = (
             f"{_pct(c.get('in_band'))} {_pct(c.get('above_band'), 5)} "
             f"{_pct(c.get('in_band_along'), 6)} "
-            f"{_pct(c.get('in_band_across'), 6)}"
+            f"{_pct(c.get('in_band_across'), 6)} {_track(c)}"
         )
         line = (
             f"{name:<19} {s['mean_m'] * 100:6.1f} {s['sd_m'] * 100:6.1f} {s['max_m'] * 100:6.1f} "
@@ -218,13 +219,21 @@ def table(result: dict[str, Any]) -> str:
         "all in cm; max is the worst seed's max; worst seed mean: the highest per-seed mean "
         "(its seed); nees ok / along / across: share of ticks whose NEES lies in the 95 % "
         "band of chi2(3) / chi2(1) along and across the heading; over: share above the "
-        "band (the filter claims more certainty than it has)"
+        "band (the filter claims more certainty than it has); track: the position error "
+        "at every tick while localized, driving included, mean/max (the stops are still)"
     )
     lines.append(
         "the paper's numbers (its building; its AMCL+QR is its reset-at-every-fix policy) "
         "stand beside both our gated rows and the paper-policy rows"
     )
     return "\n".join(lines)
+
+
+def _track(c: dict[str, Any]) -> str:
+    mean, top = c.get("track_mean_m"), c.get("track_max_m")
+    if mean is None or top is None or math.isnan(mean):
+        return f"{'-':>11}"
+    return f"{f'{mean * 100:.1f}/{top * 100:.1f}':>11}"
 
 
 def _pct(share: float | None, width: int = 7) -> str:

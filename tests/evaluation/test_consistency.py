@@ -74,8 +74,13 @@ def test_summarise_a_consistent_and_an_overconfident_filter():
     assert good["in_band_along"] == pytest.approx(0.95, abs=0.015)
     assert good["median_nees"] == pytest.approx(2.366, rel=0.05)  # chi2(3) median
     assert bad["in_band"] < 0.1 and bad["above_band"] > 0.9
+    # the position error over the ticks: the mean of a 2-D Gaussian's norm, and its largest
+    planar = np.hypot(*(rng.standard_normal((2, 200_000)) * sigma[:2, None]))
+    assert good["track_mean_m"] == pytest.approx(planar.mean(), rel=0.03)
+    assert 2.5 * good["track_mean_m"] < good["track_max_m"] < 0.6
     merged = merge([good, bad])
     assert merged["ticks"] == 2 * n
     assert merged["in_band"] == pytest.approx((good["in_band"] + bad["in_band"]) / 2, abs=1e-4)
     assert merged["worst_in_band"] == bad["in_band"]
+    assert merged["track_max_m"] == max(good["track_max_m"], bad["track_max_m"])
     assert summarise(ConsistencySamples()) == {"ticks": 0}

@@ -58,6 +58,8 @@ def test_table_shows_world_worst_seed_and_nees_and_reads_old_documents():
                 "above_band": 0.03,
                 "in_band_along": 0.95,
                 "in_band_across": 0.9,
+                "track_mean_m": 0.018,
+                "track_max_m": 0.083,
             }
         },
         "runs": 2,
@@ -68,7 +70,7 @@ def test_table_shows_world_worst_seed_and_nees_and_reads_old_documents():
     assert "world corridors, 2 seeds from 0" in text
     row = next(line for line in text.splitlines() if line.startswith("amcl+qr"))
     cells = ["amcl+qr", "3.0", "1.0", "12.0", "26", "4.1", "(s1)", "91%", "3%", "95%", "90%"]
-    assert row.split()[:11] == cells
+    assert row.split()[:12] == [*cells, "1.8/8.3"]
     # A document of the old format (no world, worst seed or consistency) still prints.
     old = table({"conditions": {"amcl": stats}, "runs": 2, "seed": 0})
     assert f"{PAPER['amcl'][0] * 100:10.1f}" in old
