@@ -3,9 +3,10 @@
 :class:`LocalizationStack` takes odometry (``on_odometry``), scans (``on_scans``) and vision
 results (``on_vision``) and answers :meth:`~LocalizationStack.pose`: the AMCL estimate
 carried forward with odometry. Odometry passes :class:`OdometryGuard` first, so AMCL never
-sees a jump no base can make; without scans the particles still follow the odometry, and
-while odometry is late the scans are matched at it carried on at its last velocity. Why:
-docs/localization.md §Localizer.
+sees a jump no base can make; scans and fixes are matched at the odometry of the moment
+they were taken (:class:`~edgeloc.core.odom_history.OdometryHistory`); without scans the
+particles still follow the odometry, and while odometry is late the scans are matched at it
+carried on at its last velocity. Why: docs/localization.md §Localizer and §Scan time.
 """
 
 from __future__ import annotations
@@ -57,15 +58,6 @@ class FusionPolicy(Protocol):
     def apply(self, amcl: Amcl, fix: Any, t: float, odom: np.ndarray, scans: list[Any]) -> str: ...
 
     def counters(self) -> dict[str, int]: ...
-
-
-def _mounted_at(scan: RangeScan, moved: np.ndarray) -> RangeScan:
-    """``scan`` with its mount moved by ``moved``: the base when the scan was measured, in
-    ``base_link`` at the time the scan is used."""
-    if not moved.any():
-        return scan
-    x, y, yaw = se2_compose(moved, scan.mount).tolist()
-    return replace(scan, mount=(x, y, yaw))
 
 
 class OdometryGuard:
@@ -246,7 +238,11 @@ class LocalizationStack:
     def _seen_from(self, odom: np.ndarray, sample: ScanSample) -> RangeScan:
         """``sample``'s scan with its mount where the laser was at the scan's time, in
         ``base_link`` at odometry pose ``odom``."""
-        return _mounted_at(sample.scan, pose_between(odom, self._odom_at(sample.t)))
+        moved = pose_between(odom, self._odom_at(sample.t))
+        if not moved.any():
+            return sample.scan
+        x, y, yaw = se2_compose(moved, sample.scan.mount).tolist()
+        return replace(sample.scan, mount=(x, y, yaw))
 
     def _teach_calibration(self) -> None:
         """The filter's estimate after a correction is the calibration's reference."""
