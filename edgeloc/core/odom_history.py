@@ -47,10 +47,6 @@ class OdometryHistory:
         if len(self._t) > 2 * self.capacity:  # trimmed in batches: amortised O(1)
             del self._t[: -self.capacity], self._poses[: -self.capacity]
 
-    @property
-    def newest_t(self) -> float | None:
-        return self._t[-1] if self._t else None
-
     def at(self, t: float) -> NDArray[np.float64] | None:
         """The pose at time ``t``: interpolated between the reports either side (yaw the
         short way round), the newest after it, the oldest before it; None while empty."""
@@ -60,9 +56,8 @@ class OdometryHistory:
         i = bisect.bisect_right(times, t)
         if i == len(times):
             return np.array(self._poses[-1])
-        if i == 0:
-            if t < times[0]:
-                self.outside += 1
+        if i == 0:  # before the oldest report kept
+            self.outside += 1
             return np.array(self._poses[0])
         t0, t1 = times[i - 1], times[i]
         (x0, y0, a0), (x1, y1, a1) = self._poses[i - 1], self._poses[i]

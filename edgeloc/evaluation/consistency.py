@@ -92,6 +92,7 @@ def summarise(samples: ConsistencySamples) -> dict[str, Any]:
     e = pose_errors(truth, est)
     full = nees(e, cov)
     along, across = axis_nees(e, cov, est[:, 2])
+    track = np.hypot(e[:, 0], e[:, 1])  # the position error at every sampled tick
     return {
         "ticks": n,
         "in_band": round(share_in_band(full, BAND_3), 4),
@@ -102,9 +103,9 @@ def summarise(samples: ConsistencySamples) -> dict[str, Any]:
         "median_nees": round(float(np.median(full)), 3),
         "median_nees_along": round(float(np.median(along)), 3),
         "median_nees_across": round(float(np.median(across)), 3),
-        # the position error at every sampled tick, driving included (the stops are still)
-        "track_mean_m": round(float(np.hypot(e[:, 0], e[:, 1]).mean()), 4),
-        "track_max_m": round(float(np.hypot(e[:, 0], e[:, 1]).max()), 4),
+        # driving included (the stops are taken standing still)
+        "track_mean_m": round(float(track.mean()), 4),
+        "track_max_m": round(float(track.max()), 4),
     }
 
 
